@@ -274,39 +274,31 @@ STEP_VARIANTS = {"plain": [], "damping": DAMPING, "modal load": MODAL_LOAD,
                  "eccentric load": ["load.0.p=9340.0", "load.0.e=2.0"], "damped driven": DAMPING + MODAL_LOAD}
 
 
-def step_costs(elements, dt, scheme, repeats, steps=200):
+def step_costs(elements, dt, scheme, repeats, t_end=10.0):
     """Median CPU time per step [s] of each :data:`STEP_VARIANTS` entry and its Newton
-    iterations per step (from the same state, the variants interleaved in every repeat so
-    that the machine's load hits them alike; CPU time, not wall time: on a shared machine
-    the wall time of a single-threaded loop counts the other processes' turns too)."""
-    from femmelan.integrators import get_scheme, stream
-    from femmelan.runners.base import build_model
-
-    runs = {}
-    for name, extra in STEP_VARIANTS.items():
-        case = load_case(None, [f"mesh.elements={elements}", *extra])
-        model = build_model(case)
-        state = initial_state(model, *case.initial.dof_vectors(model.space))
-        stepper = get_scheme(scheme).prepare(model, dt)
-        for _ in stream(stepper, state, 5 * dt):  # compile, warm up
-            pass
-        runs[name] = (stepper, state)
-    samples = {name: [] for name in runs}
+    iterations per step: whole ``simulate`` runs of ``t_end`` without an output file (the
+    compiled time loop, as a user's run), the variants interleaved in every repeat so that
+    the machine's load hits them alike; CPU time, not wall time: on a shared machine the
+    wall time of a single-threaded loop counts the other processes' turns too."""
+    cases = {name: load_case(None, [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}",
+                                    f"time.scheme={scheme!r}", "output.interval=1.0", *extra])
+             for name, extra in STEP_VARIANTS.items()}
+    for case in cases.values():
+        simulate(case)  # compile, warm up
+    samples = {name: [] for name in cases}
     iterations = {}
     for _ in range(repeats):
-        for name, (stepper, state) in runs.items():
-            it0 = stepper.total_iterations
+        for name, case in cases.items():
             t0 = time.process_time()
-            for _ in stream(stepper, state, steps * dt):
-                pass
-            samples[name].append((time.process_time() - t0) / steps)
-            iterations[name] = (stepper.total_iterations - it0) / steps
+            result = simulate(case)
+            samples[name].append((time.process_time() - t0) / result.steps)
+            iterations[name] = result.newton_iterations / result.steps
     return {name: statistics.median(v) for name, v in samples.items()}, iterations
 
 
 def step_cost_table(repeats: int) -> None:
-    print(f"CPU time of one time step with damping and live loads, N = 128, dt = 2.5 ms, mode 9 at 3.87 m "
-          f"(median of {repeats}; Newton iterations per step in brackets)")
+    print(f"CPU time of one time step with damping and live loads, N = 128, dt = 2.5 ms, mode 9 at 3.87 m, "
+          f"whole 10 s runs without output (median of {repeats}; Newton iterations per step in brackets)")
     for scheme in ("newmark", "discrete-gradient"):
         c, its = step_costs(128, 0.0025, scheme, repeats)
         print(f"{scheme:18s} " + "  ".join(f"{k} {v * 1e6:6.1f}us [{its[k]:.2f}] {v / c['plain']:.3f}x"

@@ -2,6 +2,7 @@
 
     python scripts/study_hangers.py tacoma [--variants base,fine,...] [--out docs/hangers]
     python scripts/study_hangers.py thresholds [--workers 2] [--elements 64] [--dt 0.005]
+    python scripts/study_hangers.py map [--stiffness 2e6,2e5] [--workers 2] [--elements 64] [--dt 0.005]
 
 ``tacoma``: mode 9 at 3.87 m over 120 s (cases/tacoma.toml) with the inextensible hangers
 and with elastic ones (MODEL.md §8; uniform k_h = 2e6 N/m², its ÷10 and ×10, the
@@ -14,6 +15,11 @@ hanger (time, place, side), first ``|θ| > π/2``, first ``T± <= 0``.  Results 
 ``thresholds``: ``femmelan threshold`` for mode 9 (scan 0.25..5 m, 20 points, tol 1 cm)
 with the inextensible hangers and elastic ones at k_h = 2e5, 2e6, 2e7 N/m² (the
 ``--set`` keys of the command, on the process pool), into ``<out>/threshold_mode9.json``.
+
+``map``: ``femmelan stability-map`` of modes 1–10 (scan 0.25..10 m, 40 points, tol 1 cm:
+the grid of docs/thresholds.md's maps) with elastic hangers at each ``--stiffness`` [N/m²],
+into ``<out>/map_elastic_<k>.json``, and the figure ``map_elastic.png`` beside the
+inextensible FE map of ``docs/thresholds/fe.json`` (same N and dt).
 """
 
 from __future__ import annotations
@@ -239,9 +245,58 @@ def thresholds(args) -> None:
         print(f"{name}: a_th = {result.get('threshold')} m, {result['wall_time']:.0f} s", flush=True)
 
 
+def stability_maps(args) -> None:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for k in args.stiffness.split(","):
+        path = out / f"map_elastic_{k}.json"
+        if path.exists():
+            continue
+        cmd = [sys.executable, "-m", "femmelan", "stability-map", str(TACOMA), "--modes", "1-10", "--range", "0.25:10",
+               "--scan", "40", "--tol", "0.01", "--workers", str(args.workers), "--no-slack", "--json",
+               "--set", f"mesh.elements={args.elements}", "--set", f"time.dt={args.dt}",
+               "--set", "hangers.model=elastic", "--set", f"hangers.stiffness={k}"]
+        print(" ".join(cmd[2:]), flush=True)
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        result = json.loads(proc.stdout)
+        result["wall_time"] = time.perf_counter() - t0
+        result["command"] = "femmelan " + " ".join(cmd[3:])
+        path.write_text(json.dumps(result, indent=1) + "\n")
+        print(f"k_h = {k}: {result['wall_time']:.0f} s", flush=True)
+    map_figure(out)
+
+
+def map_figure(out: Path) -> None:
+    """Thresholds of modes 1–10: inextensible (docs/thresholds/fe.json) and elastic maps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    maps = {"inextensible": json.loads((ROOT / "docs" / "thresholds" / "fe.json").read_text())}
+    for path in sorted(out.glob("map_elastic_*.json")):
+        maps[f"elastic, k_h = {path.stem.split('_')[-1]} N/m²"] = json.loads(path.read_text())
+    fig, ax = plt.subplots(figsize=(8, 4))
+    width = 0.8 / len(maps)
+    for i, (label, data) in enumerate(maps.items()):
+        rows = data["rows"]
+        modes = [r["mode"] for r in rows]
+        values = [r["threshold"] if r["threshold"] is not None else np.nan for r in rows]
+        ax.bar(np.array(modes) + (i - (len(maps) - 1) / 2) * width, values, width, label=label)
+    ax.set_xlabel("excited vertical mode j")
+    ax.set_ylabel("threshold a_th [m]")
+    ax.set_xticks(range(1, 11))
+    ax.legend(fontsize=8)
+    ax.set_title("Tacoma, FE N = 64, dt = 5 ms: torsional thresholds with both hanger models")
+    fig.tight_layout()
+    fig.savefig(out / "map_elastic.png", dpi=110)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("part", choices=("tacoma", "thresholds", "figures"))
+    p.add_argument("part", choices=("tacoma", "thresholds", "map", "figures"))
+    p.add_argument("--stiffness", default="2e6,2e5", help="hanger stiffnesses [N/m²] of the map part")
     p.add_argument("--variants", default=None)
     p.add_argument("--out", default=str(ROOT / "docs" / "hangers"))
     p.add_argument("--t-end", type=float, default=120.0)
@@ -252,6 +307,8 @@ def main():
     if args.part == "tacoma":
         args.variants = args.variants or "inextensible,base,mass,length,soft,stiff,fine"
         tacoma(args)
+    elif args.part == "map":
+        stability_maps(args)
     elif args.part == "figures":
         figures(Path(args.out), json.loads((Path(args.out) / "tacoma.json").read_text()))
     else:

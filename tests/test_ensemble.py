@@ -5,6 +5,7 @@ against finite differences, dense solves and the Python steps of every scheme), 
 Python steps of the schemes for the split of the compiled stage into predict/correct.
 """
 
+import dataclasses
 import logging
 
 import numpy as np
@@ -110,10 +111,18 @@ def test_batched_kernels_equal_the_scalar_ones():
         assert fired_a == fired_b and all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b))
 
 
+#: damping and a moving, eccentric, pulsating load: every forcing part of the compiled stage
+FORCED = ("damping.alpha=0.02", "damping.beta=0.002", "load.0.p=2e4", "load.0.e=3.0", "load.0.x0=0.0",
+          "load.0.x1=200.0", "load.0.speed=40.0", "load.0.frequency=0.3", "load.1.p=5e3", "load.1.shape='mode'",
+          "load.1.mode=3", "load.1.frequency=0.2")
+
+
+@pytest.mark.parametrize("forced", [False, True], ids=["free", "damped-loaded"])
 @pytest.mark.parametrize("scheme", ["newmark", "generalized-alpha", "discrete-gradient", "triple-jump"])
-def test_compiled_loop_is_the_python_step(scheme):
-    """loop.advance (predict, Newton, correct) gives the scheme's Python step bit for bit."""
-    case = small_case(f"time.scheme=\"{scheme}\"", "initial.amplitude=4.0")
+def test_compiled_loop_is_the_python_step(scheme, forced):
+    """loop.advance (loads at the stage's time, predict, damping, Newton, correct, the energy
+    flow) over 30 steps gives 30 of the scheme's Python steps bit for bit, D and W included."""
+    case = small_case(f"time.scheme=\"{scheme}\"", "initial.amplitude=4.0", *(FORCED if forced else ()))
     run = FERun(case)
     stepper = run._stepper(0)
     state = run.initial
@@ -121,12 +130,16 @@ def test_compiled_loop_is_the_python_step(scheme):
     run.monitor.start(run.info)
     m = run.monitor
     out = np.zeros(5, np.int64)
-    loop.advance(30, 0, run.dt, U, V, A, *loop.chunk_data(stepper), run.model.mass_band, run.model.stiffness_band,
-                 run.model.external_force(0.0), run.space.constrained.astype(np.int64), m.P_theta, m.P_w,
-                 m.max_theta, m.max_w, m.onset, 1e9, 10.0, False, np.zeros((8, run.space.n_dofs)), out)
-    for _ in range(30):
-        state = stepper.step(state)
+    data = loop.chunk_data(stepper)
+    loop.advance(30, 0, run.dt, U, V, A, *data, run.model.mass_band, run.model.stiffness_band,
+                 run.space.constrained.astype(np.int64), m.P_theta, m.P_w, m.max_theta, m.max_w, m.onset, 1e9, 10.0,
+                 False, np.zeros((8, run.space.n_dofs)), out)
+    D, W = data[5][11][:2]
+    for _ in range(30):  # on the grid t = step · dt, as the runner's states (the loads see t)
+        state = dataclasses.replace(stepper.step(state), t=(state.step + 1) * run.dt)
     assert out[0] == 30 and np.array_equal(U, state.U) and np.array_equal(V, state.V) and np.array_equal(A, state.A)
+    assert (D, W) == (state.dissipated, state.work)
+    assert (D > 0 and W != 0) if forced else (D == W == 0)
 
 
 @pytest.mark.parametrize("scheme", ["newmark", "generalized-alpha", "triple-jump"])

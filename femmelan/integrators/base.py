@@ -27,7 +27,7 @@ class State:
     accelerations ``A`` (DOF vectors in m, rad, and their slopes), step index, the
     Newton iterations the last step took, and the energy [J] the damping took
     (``dissipated``, ``D(t) = ∫ VᵀCV``) and the live loads brought (``work``,
-    ``W(t) = ∫ Vᵀ f_L``) since the start (:mod:`femmelan.integrators.flow`)."""
+    ``W(t) = ∫ Vᵀ f_L``) since the start (:mod:`femmelan.integrators.forcing`)."""
 
     t: float
     U: np.ndarray

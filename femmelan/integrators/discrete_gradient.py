@@ -13,7 +13,7 @@ the Newton tolerance, with no numerical dissipation; the scheme is symmetric
 
 (with damping, ``+ C (U₁ − U₀)/dt`` on the left, ``C V̄``; with live loads their ``w`` part at
 ``t + dt/2`` on the right and the discrete gradient of their torque in ``F̄``, so that the
-balance ``E + D − W`` of :mod:`femmelan.integrators.flow` is kept to round-off) solved by Newton with the midpoint tangent (banded + rank two, see
+balance ``E + D − W`` of :mod:`femmelan.integrators.forcing` is kept to round-off) solved by Newton with the midpoint tangent (banded + rank two, see
 :mod:`femmelan.integrators.newton`).
 
 Because it is symmetric, the triple-jump composition (Yoshida 1990) with sub-steps
@@ -29,16 +29,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..linalg import band_matvec_add
 from ..model import Model
-from . import newton
+from . import loop
 from .base import NewtonSettings, State, register
 
 __all__ = ["DiscreteGradient", "TripleJump"]
 
 
-class DiscreteGradientStepper(newton.NewtonStepper):
-    """Discrete-gradient steps of fixed size ``dt`` [s] (``dt`` may be negative: composition)."""
+class DiscreteGradientStepper(loop.StagedStepper):
+    """Discrete-gradient steps of fixed size ``dt`` [s] (``dt`` may be negative: composition),
+    the compiled stage of :mod:`femmelan.integrators.loop`.  Its ``A`` is the mean
+    acceleration of the step, ``(V₁ − V₀)/dt``: only the next first guess uses it."""
+
+    kind = loop.DISCRETE_GRADIENT
 
     def __init__(self, settings: NewtonSettings, model: Model, dt: float):
         ok = math.isfinite(dt) and dt
@@ -46,26 +49,8 @@ class DiscreteGradientStepper(newton.NewtonStepper):
         super().__init__(model, dt, settings, c_mass, 0.5, c_damping=1.0 / dt if ok else 0.0,
                          discrete_gradient=True, negative_dt=True)
 
-    def step(self, state: State) -> State:
-        m, dt = self.model, self.dt
-        U0, V0 = state.U, state.V
-        rhs = self._rhs
-        t_mid = state.t + 0.5 * dt
-        rhs[:] = m.external_force(t_mid)
-        band_matvec_add(m.mass_band, self.c_mass * (U0 + dt * V0), rhs)
-        band_matvec_add(m.stiffness_band, -0.5 * U0, rhs)
-        if self.damping is not None:  # C V̄ = C (U₁ − U₀)/dt
-            self.subtract_damping(rhs, -self.c_damping, U0)
-        U = U0 + dt * V0 + 0.5 * dt * dt * state.A  # first guess
-        U[m.space.constrained] = 0.0
-        iters = self.newton.solve(U0, U, rhs, step=state.step + 1, t=state.t, dt=dt)
-        V = 2.0 * (U - U0) / dt - V0
-        dD, dW = self.flow.midpoint(U0, U, t_mid, dt)
-        # the mean acceleration of the step, (V₁ − V₀)/dt; only the next first guess uses it
-        A = (V - V0) / dt
-        self.settle_algebraic(state, U, V, A)
-        return State(t=state.t + dt, U=U, V=V, A=A, step=state.step + 1, newton_iterations=iters,
-                     dissipated=state.dissipated + dD, work=state.work + dW)
+    def stage_params(self) -> np.ndarray:
+        return loop._params(self.c_mass)
 
 
 @register

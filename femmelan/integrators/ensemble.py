@@ -144,11 +144,11 @@ class Ensemble:
             raise TypeError(f"no ensemble for {type(stepper).__name__}: it has no compiled loop")
         inner = stepper.steppers[0] if hasattr(stepper, "steppers") else stepper
         model, first = inner.model, inner.newton
-        if not model.constant_loads or first._lr_w.size:
+        if not model.constant_loads or model.damping_operator is not None:
             raise TypeError("no ensemble for a model whose loads vary in time or that is damped")
         if first._algebraic.size:
             raise TypeError("no ensemble for a model with massless DOFs (elastic hangers)")
-        kind, params, workspaces, stages, stage_dt = loop.chunk_data(stepper)
+        kind, params, workspaces, stages, stage_dt, _ = loop.chunk_data(stepper)
         st = first.settings
         self.dt, self.n_steps = float(stepper.dt), int(n_steps)
         self.widths, self.min_fill = tuple(sorted({int(w) for w in widths if w > 0}, reverse=True)), float(min_fill)

@@ -23,10 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..linalg import band_matvec_add
 from ..model import Model
-from . import newton
-from .base import NewtonSettings, State, register
+from . import loop
+from .base import NewtonSettings, register
 
 __all__ = ["GeneralizedAlpha"]
 
@@ -62,7 +61,12 @@ class GeneralizedAlpha:
         return GeneralizedAlphaStepper(self, model, dt)
 
 
-class GeneralizedAlphaStepper(newton.NewtonStepper):
+class GeneralizedAlphaStepper(loop.StagedStepper):
+    """Generalized-α steps of fixed size ``dt`` [s]; the Newton unknown is ``u_{n+1−α_f}``
+    (the compiled stage of :mod:`femmelan.integrators.loop`)."""
+
+    kind = loop.GENERALIZED_ALPHA
+
     def __init__(self, scheme: GeneralizedAlpha, model: Model, dt: float):
         self.scheme = scheme
         p = scheme.parameters
@@ -73,24 +77,5 @@ class GeneralizedAlphaStepper(newton.NewtonStepper):
         super().__init__(model, dt, scheme.newton, c, c_damping=self.gamma / (self.beta * dt) if ok else 0.0)
         self.c = self.c_mass
 
-    def step(self, state: State) -> State:
-        m, dt, am, af, beta = self.model, self.dt, self.am, self.af, self.beta
-        U0, V0, A0 = state.U, state.V, state.A
-        U_pred = U0 + dt * V0 + dt * dt * (0.5 - beta) * A0
-        rhs = self._rhs
-        rhs[:] = m.external_force(state.t + (1 - af) * dt)
-        band_matvec_add(m.mass_band, self.c * (af * U0 + (1 - af) * U_pred) - am * A0, rhs)
-        if self.damping is not None:
-            # known part of v_{1−α_f}: V₀ + (1 − α_f) dt (1 − γ) A₀ − c_v (α_f U₀ + (1 − α_f) Ũ)
-            self.subtract_damping(rhs, 1.0, V0, (1 - af) * dt * (1 - self.gamma), A0,
-                                  -self.c_damping, af * U0 + (1 - af) * U_pred)
-        z = U0 + dt * (1 - af) * V0  # first guess for u_{n+1−α_f}
-        z[m.space.constrained] = 0.0
-        iters = self.newton.solve(U0, z, rhs, step=state.step + 1, t=state.t, dt=dt)
-        U = (z - af * U0) / (1 - af)
-        A = (U - U_pred) / (beta * dt * dt)
-        V = V0 + dt * ((1 - self.gamma) * A0 + self.gamma * A)
-        self.settle_algebraic(state, U, V, A)
-        dD, dW = self.flow.trapezoid(U0, V0, state.t, U, V, state.t + dt)
-        return State(t=state.t + dt, U=U, V=V, A=A, step=state.step + 1, newton_iterations=iters,
-                     dissipated=state.dissipated + dD, work=state.work + dW)
+    def stage_params(self) -> np.ndarray:
+        return loop._params(self.am, self.af, self.beta, self.gamma, self.c)

@@ -12,9 +12,10 @@ the run asks to stop.  Each step is the same arithmetic as the scheme's Python
 A step is a sequence of *stages* (one for Newmark, generalized-α and the discrete
 gradient; three discrete-gradient sub-steps ``γ₁dt, γ₂dt, γ₁dt`` for the triple jump),
 each with its own Newton workspace (:attr:`~femmelan.integrators.newton.NewtonSystem.workspace`).
-The loop carries the dead load only: a model with live loads or damping (whose time and
-energy flow ``D``, ``W`` are computed per step, :mod:`femmelan.integrators.flow`) takes the
-per-step path (:func:`compiled` is False for its steppers; :attr:`Model.constant_loads`).
+A stage carries the model's damping and live loads, with the energy ``D`` they dissipate
+and the work ``W`` they do (:mod:`femmelan.integrators.forcing`).  The schemes' Python
+``step`` (:class:`StagedStepper`) is one call of the same compiled stage: the per-step
+path and the loop are one implementation, bit for bit.
 """
 
 from __future__ import annotations
@@ -25,12 +26,14 @@ import numba as nb
 import numpy as np
 
 from ..linalg import band_matvec_add
-from .newton import CONVERGED, settle_algebraic, solve_in
+from . import forcing
+from .base import NewtonError, State
+from .forcing import DISCRETE_GRADIENT, GENERALIZED_ALPHA, NEWMARK
+from .newton import CONVERGED, STATUS_TEXT, NewtonStepper, settle_algebraic, solve_in
 
 __all__ = ["NEWMARK", "GENERALIZED_ALPHA", "DISCRETE_GRADIENT", "advance", "watch", "chunk_data", "NON_FINITE_STATE",
-           "STOPPED_UNSTABLE"]
+           "STOPPED_UNSTABLE", "StagedStepper", "stage_params"]
 
-NEWMARK, GENERALIZED_ALPHA, DISCRETE_GRADIENT = 0, 1, 2
 #: status of a step whose Newton converged to a non-finite state
 NON_FINITE_STATE = 100
 #: status of a loop stopped by the criterion (``stop_when_unstable``)
@@ -67,10 +70,11 @@ def watch(U, t, P_theta, P_w, max_theta, max_w, onset, level, horizon):
 @nb.njit(cache=True)
 def predict(kind, p, dt, U0, V0, A0, U, V, U_pred, rhs, mass, stiffness, load, constrained):
     """The part of a stage of size ``dt`` before Newton: from ``(U0, V0, A0)`` the Newton
-    unknown's first guess in ``U``, the right-hand side ``rhs`` and the predictor ``U_pred``
-    (``V`` is scratch).  ``p`` (5 numbers) = (β, γ, c) for Newmark, (α_m, α_f, β, γ, c) for
-    generalized-α, (c,) for the discrete gradient, zero-padded; the same operations, in the
-    same order, as the schemes' Python ``step``."""
+    unknown's first guess in ``U``, the right-hand side ``rhs`` without damping and the
+    predictor ``U_pred`` (``V`` is scratch), ``load`` the external force at the stage's time.
+    ``p`` (:func:`stage_params`) = (β, γ, c) for Newmark, (α_m, α_f, β, γ, c) for
+    generalized-α, (c,) for the discrete gradient, zero-padded, and the damping factor
+    ``c_v`` in ``p[5]``."""
     n = U0.size
     if kind == NEWMARK:
         beta, c = p[0], p[2]
@@ -132,29 +136,50 @@ def correct(kind, p, dt, U0, V0, A0, U, V, A, U_pred):
             A[i] = (V[i] - V0[i]) / dt
 
 
+@nb.njit(cache=True, inline="always")
+def _stage_time(kind, p, t, dt):
+    """The time [s] at which a stage from ``t`` evaluates its loads: Newmark ``t + dt``,
+    generalized-α ``t + (1 − α_f) dt``, the discrete gradient ``t + dt/2``."""
+    if kind == NEWMARK:
+        return t + dt
+    if kind == GENERALIZED_ALPHA:
+        return t + (1 - p[1]) * dt
+    return t + 0.5 * dt
+
+
 @nb.njit(cache=True)
-def _stage(kind, p, ws, t, dt, U0, V0, A0, U, V, A, U_pred, rhs, mass, stiffness, load, constrained):
-    """One stage of size ``dt`` from ``(U0, V0, A0)`` at ``t`` into ``(U, V, A)``: :func:`predict`,
-    Newton, :func:`correct`; returns Newton's ``(status, iterations)``."""
+def _stage(kind, p, ws, t, dt, U0, V0, A0, U, V, A, U_pred, rhs, mass, stiffness, constrained, fc):
+    """One stage of size ``dt`` from ``(U0, V0, A0)`` at ``t`` into ``(U, V, A)``: :func:`predict`
+    with the external force at the stage's time and the known damping force, Newton,
+    :func:`correct`, and the stage's ``(ΔD, ΔW)`` into ``fc``'s flow
+    (:mod:`~femmelan.integrators.forcing`); returns Newton's ``(status, iterations)``."""
+    load = forcing.external_at(fc, _stage_time(kind, p, t, dt))
     predict(kind, p, dt, U0, V0, A0, U, V, U_pred, rhs, mass, stiffness, load, constrained)
+    forcing.subtract_known_damping(kind, p, dt, fc, U0, V0, A0, U_pred, rhs)
     status, its = solve_in(U0, U, rhs, ws)
     correct(kind, p, dt, U0, V0, A0, U, V, A, U_pred)
     settle_algebraic(ws[9], dt, U0, V0, A0, U, V, A)  # massless DOFs (elastic hangers' cables)
+    if status == CONVERGED:
+        forcing.add_flow(kind, fc, t, dt, U0, U, V)
     return status, its
 
 
 @nb.njit(cache=True)
-def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, mass, stiffness, load, constrained,
+def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, fc, mass, stiffness, constrained,
             P_theta, P_w, max_theta, max_w, onset, level, horizon, stop_when_unstable, scratch, out):
     """Up to ``n`` steps of size ``dt`` [s] from step ``step0`` (``t = step · dt``), in place on
     ``U, V, A``.  Stage ``s`` of a step uses ``workspaces[stages[s]]`` and ``params[stages[s]]``
-    with the sub-step ``stage_dt[s]``.  ``out`` receives (steps done, status, Newton iterations
-    of the steps done, the largest per step, iterations of the last step tried).  ``scratch``
-    is (8, n_dofs): the stage's start and end states (U, V, A each), a predictor and a
-    right-hand side."""
+    with the sub-step ``stage_dt[s]``; ``fc`` is the model's :func:`~femmelan.integrators.forcing.forcing_data`,
+    whose flow ``(D, W)`` [J] the steps done add to.  ``out`` receives (steps done, status,
+    Newton iterations of the steps done, the largest per step, iterations of the last step
+    tried).  ``scratch`` is (8, n_dofs): the stage's start and end states (U, V, A each), a
+    predictor and a right-hand side."""
     U0, V0, A0 = scratch[0], scratch[1], scratch[2]
     U1, V1, A1 = scratch[3], scratch[4], scratch[5]
     U_pred, rhs = scratch[6], scratch[7]
+    flow = fc[11]
+    flow[2] = np.nan
+    forcing.prime(kind, fc, U, V, step0 * dt, True)
     total = 0
     largest = 0
     its_step = 0
@@ -165,11 +190,13 @@ def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, m
         A0[:] = A
         its_step = 0
         status = CONVERGED
+        D0, W0 = flow[0], flow[1]
+        forcing.prime(kind, fc, U, V, t, False)  # the loads' start values at k·dt (if not those already)
         for s in range(stages.size):
             h = stage_dt[s]
             j = stages[s]
             status, its = _stage(kind, params[j], workspaces[j], t, h, U0, V0, A0, U1, V1, A1, U_pred, rhs, mass,
-                                 stiffness, load, constrained)
+                                 stiffness, constrained, fc)
             its_step += its
             if status != CONVERGED:
                 break
@@ -183,6 +210,7 @@ def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, m
                     status = NON_FINITE_STATE
                     break
         if status != CONVERGED:
+            flow[0], flow[1] = D0, W0
             out[0], out[1], out[2], out[3], out[4] = k, status, total, largest, its_step
             return
         U[:] = U1
@@ -198,45 +226,72 @@ def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, m
 
 
 def _params(*values: float) -> np.ndarray:
-    p = np.zeros(5)
+    p = np.zeros(6)
     p[: len(values)] = values
     return p
 
 
-def compiled(stepper) -> bool:
-    """Whether :func:`advance` can run ``stepper`` (a stepper of the registry's schemes)."""
-    from .discrete_gradient import CompositionStepper, DiscreteGradientStepper
-    from .generalized_alpha import GeneralizedAlphaStepper
-    from .newmark import NewmarkStepper
+class StagedStepper(NewtonStepper):
+    """A stepper whose step is one compiled stage (:func:`_stage`): subclasses set ``kind``
+    and :meth:`stage_params`.  :meth:`step` raises
+    :class:`~femmelan.integrators.base.NewtonError` (step, time, residual history) when
+    Newton fails."""
 
-    if type(stepper) not in (NewmarkStepper, GeneralizedAlphaStepper, DiscreteGradientStepper, CompositionStepper):
-        return False
-    # damping and live loads (their time, the energy flow D, W) take the per-step path
-    inner = stepper.steppers if isinstance(stepper, CompositionStepper) else (stepper,)
-    return not any(s.flow.active for s in inner)
+    kind: int
+
+    def stage_params(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _stage_data(self) -> tuple:
+        if not hasattr(self, "_stage_cache"):
+            m = self.model
+            p = self.stage_params()
+            p[5] = self.c_damping
+            self._stage_cache = (p, self.newton.workspace, m.mass_band, m.stiffness_band,
+                                 m.space.constrained.astype(np.int64), forcing.forcing_data(m))
+        return self._stage_cache
+
+    def step(self, state: State) -> State:
+        p, ws, mass, stiffness, constrained, fc = self._stage_data()
+        U0, V0, A0 = (np.ascontiguousarray(a, dtype=float) for a in (state.U, state.V, state.A))
+        U, V, A, U_pred = (np.empty_like(U0) for _ in range(4))
+        fc[11][:] = state.dissipated, state.work, np.nan
+        forcing.prime(self.kind, fc, U0, V0, state.t, True)
+        status, its = _stage(self.kind, p, ws, state.t, self.dt, U0, V0, A0, U, V, A, U_pred, self._rhs, mass,
+                             stiffness, constrained, fc)
+        forcing.forget_time(self.model)
+        if status != CONVERGED:
+            raise NewtonError(state.step + 1, state.t, self.dt, STATUS_TEXT[status], self.newton.history[: its + 1])
+        self.newton.total_iterations += its
+        return State(t=state.t + self.dt, U=U, V=V, A=A, step=state.step + 1, newton_iterations=its,
+                     dissipated=float(fc[11][0]), work=float(fc[11][1]))
+
+
+def stage_params(stepper) -> np.ndarray:
+    """The stage parameters of a prepared :class:`StagedStepper` (see :func:`predict`)."""
+    return stepper._stage_data()[0]
+
+
+def _inner(stepper) -> tuple:
+    """The stage steppers of a step: a composition's sub-steppers, or the stepper itself."""
+    return tuple(stepper.steppers) if hasattr(stepper, "steppers") else (stepper,)
+
+
+def compiled(stepper) -> bool:
+    """Whether :func:`advance` can run ``stepper`` (a stepper of the registry's schemes; a
+    model whose time-dependent terms the stages carry)."""
+    inner = _inner(stepper)
+    return all(isinstance(s, StagedStepper) for s in inner) and forcing.supported(inner[0].model)
 
 
 def chunk_data(stepper) -> tuple:
-    """``(kind, params, workspaces, stages, stage_dt)`` of a prepared stepper for :func:`advance`."""
-    from .discrete_gradient import CompositionStepper, DiscreteGradientStepper
-    from .generalized_alpha import GeneralizedAlphaStepper
-    from .newmark import NewmarkStepper
-
-    one = np.zeros(1, np.int64)
-    if isinstance(stepper, NewmarkStepper):
-        s = stepper.scheme
-        return NEWMARK, _params(s.beta, s.gamma, stepper.c_mass)[None], (stepper.newton.workspace,), one, \
-            np.array([stepper.dt])
-    if isinstance(stepper, GeneralizedAlphaStepper):
-        p = _params(stepper.am, stepper.af, stepper.beta, stepper.gamma, stepper.c)
-        return GENERALIZED_ALPHA, p[None], (stepper.newton.workspace,), one, np.array([stepper.dt])
-    if isinstance(stepper, DiscreteGradientStepper):
-        return DISCRETE_GRADIENT, _params(stepper.c_mass)[None], (stepper.newton.workspace,), one, \
-            np.array([stepper.dt])
-    if isinstance(stepper, CompositionStepper):
-        distinct = list({id(s): s for s in stepper.steppers}.values())
-        stages = np.array([distinct.index(s) for s in stepper.steppers], dtype=np.int64)
-        params = np.stack([_params(s.c_mass) for s in distinct])
-        return DISCRETE_GRADIENT, params, tuple(s.newton.workspace for s in distinct), stages, \
-            np.array([s.dt for s in stepper.steppers])
-    raise TypeError(f"no compiled loop for {type(stepper).__name__}")
+    """``(kind, params, workspaces, stages, stage_dt, forcing data)`` of a prepared stepper for
+    :func:`advance` (the forcing data of the step's first stage: the flow is one per step)."""
+    if not compiled(stepper):
+        raise TypeError(f"no compiled loop for {type(stepper).__name__}")
+    inner = _inner(stepper)
+    distinct = list({id(s): s for s in inner}.values())
+    stages = np.array([distinct.index(s) for s in inner], dtype=np.int64)
+    params = np.stack([stage_params(s) for s in distinct])
+    return (inner[0].kind, params, tuple(s.newton.workspace for s in distinct), stages,
+            np.array([s.dt for s in inner]), inner[0]._stage_data()[5])

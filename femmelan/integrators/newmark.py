@@ -16,14 +16,11 @@ import logging
 import math
 from dataclasses import dataclass, field
 
-import numba as nb
 import numpy as np
 
-from ..actions import RayleighDamping
-from ..linalg import BandedLowRank, band_matvec_add
+from ..linalg import BandedLowRank
 from ..model import Model
-from ..model.damping import DampingOperator, add_damping_force
-from . import newton
+from . import loop, newton
 from .base import NewtonSettings, State, register
 
 logger = logging.getLogger(__name__)
@@ -82,12 +79,15 @@ class Newmark:
         return NewmarkStepper(self, model, dt)
 
 
-class NewmarkStepper(newton.NewtonStepper):
-    """Newmark steps of fixed size ``dt`` [s] on one model.
+class NewmarkStepper(loop.StagedStepper):
+    """Newmark steps of fixed size ``dt`` [s] on one model (the compiled stage of
+    :mod:`femmelan.integrators.loop`).
 
     Damping ``C V₁`` with ``V₁ = Ṽ + c_v (U₁ − Ũ)``, ``Ṽ = V₀ + dt (1 − γ) A₀``, ``c_v = γ/(β dt)``:
     ``c_v C`` joins the Newton system and ``C (Ṽ − c_v Ũ)`` leaves the right-hand side.
     """
+
+    kind = loop.NEWMARK
 
     def __init__(self, scheme: Newmark, model: Model, dt: float):
         self.scheme = scheme
@@ -95,43 +95,5 @@ class NewmarkStepper(newton.NewtonStepper):
         super().__init__(model, dt, scheme.newton, 1.0 / (scheme.beta * dt * dt) if ok else 0.0,
                          c_damping=scheme.gamma / (scheme.beta * dt) if ok else 0.0)
 
-    def step(self, state: State) -> State:
-        s, m, dt = self.scheme, self.model, self.dt
-        U_pred, U, rhs = np.empty_like(state.U), np.empty_like(state.U), self._rhs
-        t1 = state.t + dt
-        C = self.damping or _NO_DAMPING
-        _predict(state.U, state.V, state.A, dt, s.beta, self.c_mass, m.mass_band, m.external_force(t1),
-                 m.space.constrained, U_pred, U, rhs, C.band, C.rows, C.weights, s.gamma, self.c_damping,
-                 self._v_known)
-        iters = self.newton.solve(state.U, U, rhs, step=state.step + 1, t=state.t, dt=dt)
-        A = self.c_mass * (U - U_pred)
-        V = state.V + dt * ((1 - s.gamma) * state.A + s.gamma * A)
-        self.settle_algebraic(state, U, V, A)
-        dD, dW = self.flow.trapezoid(state.U, state.V, state.t, U, V, t1)
-        return State(t=t1, U=U, V=V, A=A, step=state.step + 1, newton_iterations=iters,
-                     dissipated=state.dissipated + dD, work=state.work + dW)
-
-
-#: "no damping" for the compiled predictor: an empty band and no rows
-_NO_DAMPING = DampingOperator(RayleighDamping(), np.zeros((0, 1)), np.zeros((0, 0)), np.zeros(0))
-
-
-@nb.njit(cache=True)
-def _predict(U0, V0, A0, dt, beta, c_mass, mass_band, load, constrained, U_pred, U_guess, rhs,
-             c_band, c_rows, c_weights, gamma, c_v, v_known):
-    """``Ũ = U₀ + dt V₀ + dt²(½ − β) A₀``, the first guess ``U₀ + dt V₀ + ½ dt² A₀`` (hinged
-    ends zero) and the right-hand side ``M Ũ / (β dt²) + f(t₁) − C (Ṽ − c_v Ũ)``,
-    ``Ṽ = V₀ + dt (1 − γ) A₀`` (the damping term only if ``c_band`` is not empty)."""
-    for i in range(U0.size):
-        U_pred[i] = U0[i] + dt * V0[i] + dt * dt * (0.5 - beta) * A0[i]
-        U_guess[i] = U0[i] + dt * V0[i] + 0.5 * dt * dt * A0[i]
-        rhs[i] = 0.0
-    for i in constrained:
-        U_guess[i] = 0.0
-    band_matvec_add(mass_band, U_pred, rhs)
-    for i in range(U0.size):
-        rhs[i] = load[i] + c_mass * rhs[i]
-    if c_band.shape[0]:
-        for i in range(U0.size):
-            v_known[i] = V0[i] + dt * (1.0 - gamma) * A0[i] - c_v * U_pred[i]
-        add_damping_force(c_band, c_rows, c_weights, v_known, rhs, -1.0)
+    def stage_params(self) -> np.ndarray:
+        return loop._params(self.scheme.beta, self.scheme.gamma, self.c_mass)

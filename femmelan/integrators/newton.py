@@ -17,7 +17,6 @@ import numpy as np
 
 from ..linalg import SINGULAR, band_matvec_add, dot, factor_solve_lowrank
 from ..model import assembly
-from ..model.damping import add_damping_combination
 
 CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT = 0, 1, 2, 3
 STATUS_TEXT = {
@@ -221,20 +220,6 @@ class NewtonStepper:
                                    rows=None if C is None else C.rows,
                                    weights=None if C is None else self.c_damping * C.weights)
         self._rhs = np.zeros(model.space.n_dofs)
-        self._v_known = np.zeros(model.space.n_dofs)
-        from .flow import EnergyFlow
-
-        self.flow = EnergyFlow(model)
-
-    def subtract_damping(self, rhs: np.ndarray, a1: float, x1: np.ndarray, a2: float = 0.0, x2=None,
-                         a3: float = 0.0, x3=None) -> None:
-        """``rhs −= C (a1 x1 + a2 x2 + a3 x3)``: the known part of the damping force at the
-        scheme's evaluation point (one compiled call, no temporaries)."""
-        C = self.damping
-        if C is not None:
-            x2 = x1 if x2 is None else x2
-            x3 = x1 if x3 is None else x3
-            add_damping_combination(C.band, C.rows, C.weights, a1, x1, a2, x2, a3, x3, self._v_known, rhs, -1.0)
 
     def settle_algebraic(self, state, U1: np.ndarray, V1: np.ndarray, A1: np.ndarray) -> None:
         """On massless DOFs (the cables of the elastic-hanger model) replace ``V₁``, ``A₁`` by

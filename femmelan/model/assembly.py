@@ -14,7 +14,8 @@ Slots:
 * ``cables`` (low-rank rows 0, 1): the two cables through inextensible hangers,
   :mod:`femmelan.model.kernels`; data ``(geometry, H, ℓ, A Ec/Lc, P, qp)``.
 * ``loads`` (banded only): the θ part ``−∫ p e sin θ`` of the live loads at the time last
-  set, :mod:`femmelan.model.loads`; data ``(nodes, ŝ, ŵ, pos, live, L)``.
+  set, :mod:`femmelan.model.loads`; data ``(nodes, ŝ, ŵ, pos, live, L, points, …)``; on
+  elements a patch covers whole it takes ``cos θ``, ``sin θ`` from the cables' pass.
 * ``free_cables`` (low-rank rows 0, 1): the cables on their own fields ``v±`` of the
   extensible-hanger model (MODEL.md §8), :mod:`femmelan.model.cable_kernels`; data
   ``(geometry on v±, H, A Ec/Lc)``.  It shares the two low-rank rows with ``cables``: a
@@ -71,7 +72,7 @@ def add_nonlinear(U, slots, res, band, b, kc, with_band):
     if H != 0.0 or k_cable != 0.0:
         kernels.add_cable_terms(U, geo, H, ell, k_cable, res, band, b, with_band, qp, P)
     if slots[1][4].shape[0]:
-        loads.add_load_terms(U, slots[1], res, band, with_band)
+        loads.add_load_terms(U, slots[1], res, band, with_band, qp, H != 0.0 or k_cable != 0.0)
     fgeo, fH, fk = slots[2]
     if fH != 0.0 or fk != 0.0:
         kc[0] = fk
@@ -114,7 +115,7 @@ def add_nonlinear_discrete_gradient_tangent(U0, U1, U_mid, slots, scratch, band,
     if H != 0.0 or k_cable != 0.0:
         kernels.add_cable_terms(U_mid, geo, H, ell, k_cable, scratch, band, b, True, qp, P)
     if slots[1][4].shape[0]:
-        loads.add_load_terms(U_mid, slots[1], scratch, band, True)
+        loads.add_load_terms(U_mid, slots[1], scratch, band, True, qp, H != 0.0 or k_cable != 0.0)
     fgeo, fH, fk = slots[2]
     if fH != 0.0 or fk != 0.0:
         kc[0] = fk

@@ -11,11 +11,23 @@ The potential of the loads is ``Π_L(U, t) = −Σ_loads ∫_patch p (w + e sin 
 
 Patches need not end on nodes: every integral runs over ``[lo, hi] ∩ element`` with the
 space's Gauss rule mapped onto that piece, so a uniform load's vector is exact for any
-patch (cubic integrand) and a moving patch loads the mesh continuously.  The slot data
-``(nodes, ŝ, ŵ, pos, live, L)``: node coordinates, the reference Gauss rule on [0, 1],
-``pos = [d, w₀…w₃, θ₀…θ₃]`` (DOFs per node, element-local positions of the w and θ
-coefficients) and ``live`` (n_loads × 5) = ``[lo, hi, p·factor(t), e, j]`` per load at the
-time last set, filled in place by :meth:`LiveLoads.set_time` (``j = 0``: uniform density).
+patch (cubic integrand) and a moving patch loads the mesh continuously.
+
+Every integral is a sum over one list of *load points* (:func:`set_loads_time` fills it):
+per point its weight ``W = ŵ_q |piece| · density(x) · p·factor(t)``, the load's ``e`` and the
+four Hermite values ``N(x)`` of its element.  A fixed load's points are made once (only
+their amplitude follows the time); a moving load's are made again at every time.  A
+point of an element that the patch covers whole is a quadrature point of the cable
+kernel too (``q ≥ 0``): there the Newton assembly takes ``cos θ``, ``sin θ`` from the
+cables' pass at the same state instead of evaluating them again.
+
+Slot data ``(nodes, ŝ, ŵ, pos, live, L, points, point_ids, unit_w, count)``: node
+coordinates, the reference Gauss rule on [0, 1], ``pos = [d, w₀…w₃, θ₀…θ₃]`` (DOFs per node,
+element-local positions of the w and θ coefficients), ``live`` (n_loads × 5) =
+``[lo, hi, p·factor(t), e, j]`` per load at the time last set (``j = 0``: uniform density),
+the load points ``points`` (K × 6: ``W, e, N₀…N₃``), ``point_ids`` (K × 3: element, ``q`` or
+−1, load), ``unit_w`` (K: the weights without the amplitude) and ``count`` = (points of the
+fixed loads, all points).
 """
 
 from __future__ import annotations
@@ -30,10 +42,12 @@ from ..actions import LineLoad
 from ..linalg import dot
 from .terms import Term
 
-__all__ = ["LiveLoads", "load_data", "inactive_load_data", "add_load_terms", "add_load_discrete_gradient",
-           "add_load_vector", "add_torque", "torque_potential"]
+__all__ = ["LiveLoads", "load_data", "load_table", "set_loads_time", "TABLE_COLUMNS", "inactive_load_data",
+           "add_load_terms", "add_load_discrete_gradient", "add_torque", "torque_potential", "make_fixed_points"]
 
 LIVE_COLUMNS = 5  # lo, hi, amplitude, e, sine index
+#: columns of a load table (:func:`load_table`)
+TABLE_COLUMNS = ("p", "x0", "x1", "e", "frequency", "phase", "t_on", "t_off", "speed", "sine_index")
 
 
 def _positions(space) -> np.ndarray:
@@ -42,15 +56,28 @@ def _positions(space) -> np.ndarray:
 
 
 def load_data(space, n_loads: int):
-    """Slot data for ``n_loads`` loads on ``space`` (``live`` zero: no load until a time is set)."""
+    """Slot data for ``n_loads`` loads on ``space`` (``live`` zero and no points: no load
+    until a time is set).  Room for every load over the whole span: ``n_loads`` × (elements
+    + 1) × n_q points."""
     s, w = space.reference_quadrature()[:2]
+    k = n_loads * (space.n_elements + 1) * len(s)
     return (np.ascontiguousarray(space.nodes, dtype=float), np.ascontiguousarray(s), np.ascontiguousarray(w),
-            _positions(space), np.zeros((n_loads, LIVE_COLUMNS)), float(space.L))
+            _positions(space), np.zeros((n_loads, LIVE_COLUMNS)), float(space.L), np.zeros((k, 6)),
+            np.zeros((k, 3), dtype=np.int64), np.zeros(k), np.zeros(2, dtype=np.int64))
 
 
 def inactive_load_data(space):
     """The ``loads`` slot switched off: no loads."""
     return load_data(space, 0)
+
+
+def load_table(loads, L: float) -> np.ndarray:
+    """The loads as rows of :data:`TABLE_COLUMNS` (SI units; ``x1`` resolved on the span ``L`` [m])."""
+    table = np.zeros((len(loads), len(TABLE_COLUMNS)))
+    for i, load in enumerate(loads):
+        table[i] = (load.p, load.x0, load.end(L), load.e, load.frequency, load.phase, load.t_on, load.t_off,
+                    load.speed, load.sine_index)
+    return table
 
 
 @nb.njit(cache=True, inline="always")
@@ -64,188 +91,166 @@ def _hermite(s, h, N):
     N[3] = h * (s3 - s2)
 
 
-@nb.njit(cache=True, inline="always")
-def _first_element(nodes, lo):
-    """The element holding ``lo`` (the first whose right node lies beyond it)."""
-    e = np.searchsorted(nodes, lo, side="right") - 1
-    return min(max(e, 0), nodes.size - 2)
-
-
-@nb.njit(cache=True, inline="always")
-def _density(amp, k, x, L):
-    return amp * math.sin(k * math.pi * x / L) if k > 0 else amp
-
-
 @nb.njit(cache=True)
-def add_load_vector(data, f, scale, mask):
-    """``f += scale · Σ ∫_patch p N_w`` [N] over the loads ``i`` with ``mask[i]``: the w part of
-    the loads at the time last set."""
-    nodes, s_ref, w_ref, pos, live, L = data
-    N = np.empty(4)
-    for i in range(live.shape[0]):
-        lo, hi, amp, k = live[i, 0], live[i, 1], live[i, 2] * scale, live[i, 4]
-        if not mask[i] or amp == 0.0 or not hi > lo:
+def _patch_points(data, lo, hi, k_sine, ecc, amp, load, start):
+    """The points of one patch ``[lo, hi]`` (density ``sin(k_sine π x/L)``, or 1 if
+    ``k_sine`` = 0) from row ``start`` on; returns the next free row."""
+    nodes, s_ref, w_ref, pos, live, L, points, ids, unit_w = (data[0], data[1], data[2], data[3], data[4], data[5],
+                                                              data[6], data[7], data[8])
+    k = start
+    if not hi > lo:
+        return k
+    first = min(max(np.searchsorted(nodes, lo, side="right") - 1, 0), nodes.size - 2)
+    for e in range(first, nodes.size - 1):
+        xa, xb = nodes[e], nodes[e + 1]
+        if xa >= hi:
+            break
+        a, b = max(lo, xa), min(hi, xb)
+        if b <= a:
             continue
-        for e in range(_first_element(nodes, lo), nodes.size - 1):
-            xa, xb = nodes[e], nodes[e + 1]
-            if xa >= hi:
-                break
-            a, b = max(lo, xa), min(hi, xb)
-            if b <= a:
-                continue
-            h = xb - xa
-            base = pos[0] * e
-            for q in range(s_ref.size):
-                x = a + (b - a) * s_ref[q]
-                W = (b - a) * w_ref[q] * _density(amp, k, x, L)
-                _hermite((x - xa) / h, h, N)
-                for c in range(4):
-                    f[base + pos[1 + c]] += W * N[c]
+        h = xb - xa
+        whole = a == xa and b == xb
+        for q in range(s_ref.size):
+            x = a + (b - a) * s_ref[q]
+            wu = (b - a) * w_ref[q]
+            if k_sine > 0:
+                wu *= math.sin(k_sine * math.pi * x / L)
+            unit_w[k] = wu
+            points[k, 0] = wu * amp
+            points[k, 1] = ecc
+            _hermite((x - xa) / h, h, points[k, 2:6])
+            ids[k, 0], ids[k, 1], ids[k, 2] = e, q if whole else -1, load
+            k += 1
+    return k
+
+
+def make_fixed_points(data, table, moving) -> None:
+    """The points of the fixed loads (rows ``0 … count[0]``; amplitudes set by :func:`set_loads_time`)."""
+    L, count = data[5], data[9]
+    k = 0
+    for i in range(table.shape[0]):
+        if not moving[i]:
+            k = _patch_points(data, max(table[i, 1], 0.0), min(table[i, 2], L), int(table[i, 9]), table[i, 3], 0.0,
+                              i, k)
+    count[0] = count[1] = k
 
 
 @nb.njit(cache=True)
-def _combine(weights, vectors, out):
-    """``out += Σᵢ weightsᵢ vectorsᵢ`` (allocation-free)."""
-    for i in range(weights.size):
-        a = weights[i]
-        if a != 0.0:
-            v = vectors[i]
-            for j in range(out.size):
-                out[j] += a * v[j]
+def set_loads_time(t, table, scale, moving, data, amps, vec):
+    """The loads at time ``t`` [s] (:meth:`~femmelan.actions.LineLoad.factor` and ``patch``):
+    the slot's ``live`` rows ``[lo, hi, p·cos(2πft + φ)·scale, e, j]`` (factor 0 outside
+    ``t_on ≤ t < t_off``; the patch shifted by ``speed·(t − t_on)`` after ``t_on``, clipped to
+    the span), the points' weights (the moving loads' points made anew) and the w vector
+    ``vec = Σ_points W N_w``, all in place."""
+    live, L, pos, points, ids, unit_w, count = data[4], data[5], data[3], data[6], data[7], data[8], data[9]
+    k = count[0]
+    for i in range(table.shape[0]):
+        p, x0, x1, ecc, freq, phase = table[i, 0], table[i, 1], table[i, 2], table[i, 3], table[i, 4], table[i, 5]
+        t_on, t_off, speed = table[i, 6], table[i, 7], table[i, 8]
+        factor = math.cos(2.0 * math.pi * freq * t + phase) if t_on <= t < t_off else 0.0
+        shift = speed * (t - t_on) if speed != 0.0 and t > t_on else 0.0
+        amp = p * factor * scale
+        amps[i] = amp
+        lo, hi = max(x0 + shift, 0.0), min(x1 + shift, L)
+        live[i, 0], live[i, 1], live[i, 2], live[i, 3], live[i, 4] = lo, hi, amp, ecc, table[i, 9]
+        if moving[i]:
+            k = _patch_points(data, lo, hi, int(table[i, 9]), ecc, amp, i, k)
+    count[1] = k
+    for j in range(count[0]):
+        points[j, 0] = unit_w[j] * amps[ids[j, 2]]
+    vec[:] = 0.0
+    d = pos[0]
+    for j in range(k):
+        W = points[j, 0]
+        base = d * ids[j, 0]
+        for c in range(4):
+            vec[base + pos[1 + c]] += W * points[j, 2 + c]
+
+
+@nb.njit(cache=True, inline="always")
+def _theta(U, base, pos, points, j):
+    th = 0.0
+    for c in range(4):
+        th += U[base + pos[5 + c]] * points[j, 2 + c]
+    return th
 
 
 @nb.njit(cache=True)
-def add_load_terms(U, data, res, band, with_band):
+def add_load_terms(U, data, res, band, with_band, qp, reuse):
     """Add the θ part of the loads at the time last set: ``res += −∫ p e cos θ N_θ`` and
-    (if ``with_band``) ``band += ∫ p e sin θ N_θ N_θᵀ`` (upper band storage)."""
-    nodes, s_ref, w_ref, pos, live, L = data
+    (if ``with_band``) ``band += ∫ p e sin θ N_θ N_θᵀ`` (upper band storage).  With ``reuse``,
+    ``qp`` holds the cable kernel's ``cos θ, sin θ`` at this ``U`` (n_el × n_q × ≥ 2): the
+    points on whole elements take them from there."""
+    pos, points, ids, count = data[3], data[6], data[7], data[9]
     kd = band.shape[1] - 1
-    N = np.empty(4)
-    for i in range(live.shape[0]):
-        lo, hi, amp, ecc, k = live[i, 0], live[i, 1], live[i, 2], live[i, 3], live[i, 4]
-        if amp * ecc == 0.0 or not hi > lo:
+    d = pos[0]
+    for j in range(count[1]):
+        W = points[j, 0] * points[j, 1]
+        if W == 0.0:
             continue
-        for e in range(_first_element(nodes, lo), nodes.size - 1):
-            xa, xb = nodes[e], nodes[e + 1]
-            if xa >= hi:
-                break
-            a, b = max(lo, xa), min(hi, xb)
-            if b <= a:
-                continue
-            h = xb - xa
-            base = pos[0] * e
-            for q in range(s_ref.size):
-                x = a + (b - a) * s_ref[q]
-                W = (b - a) * w_ref[q] * _density(amp, k, x, L) * ecc
-                _hermite((x - xa) / h, h, N)
-                th = 0.0
-                for c in range(4):
-                    th += U[base + pos[5 + c]] * N[c]
-                fc = W * math.cos(th)
-                for c in range(4):
-                    res[base + pos[5 + c]] -= fc * N[c]
-                if with_band:
-                    ks = W * math.sin(th)
-                    for cj in range(4):
-                        j = base + pos[5 + cj]
-                        for ci in range(4):
-                            ii = base + pos[5 + ci]
-                            if ii <= j:
-                                band[j, kd + ii - j] += ks * N[ci] * N[cj]
+        e, q = ids[j, 0], ids[j, 1]
+        base = d * e
+        if reuse and q >= 0:
+            c, s = qp[e, q, 0], qp[e, q, 1]
+        else:
+            th = _theta(U, base, pos, points, j)
+            c = math.cos(th)
+            s = math.sin(th) if with_band else 0.0
+        fc = W * c
+        for a in range(4):
+            res[base + pos[5 + a]] -= fc * points[j, 2 + a]
+        if with_band:
+            ks = W * s
+            for cj in range(4):
+                jj = base + pos[5 + cj]
+                for ci in range(4):
+                    ii = base + pos[5 + ci]
+                    if ii <= jj:
+                        band[jj, kd + ii - jj] += ks * points[j, 2 + ci] * points[j, 2 + cj]
 
 
 @nb.njit(cache=True)
 def add_torque(U, data, out):
     """``out += ∫ p e cos θ N_θ`` [N m]: the θ part of the load force ``f_L`` at the time last set."""
-    nodes, s_ref, w_ref, pos, live, L = data
-    N = np.empty(4)
-    for i in range(live.shape[0]):
-        lo, hi, amp, ecc, k = live[i, 0], live[i, 1], live[i, 2], live[i, 3], live[i, 4]
-        if amp * ecc == 0.0 or not hi > lo:
+    pos, points, ids, count = data[3], data[6], data[7], data[9]
+    for j in range(count[1]):
+        W = points[j, 0] * points[j, 1]
+        if W == 0.0:
             continue
-        for e in range(_first_element(nodes, lo), nodes.size - 1):
-            xa, xb = nodes[e], nodes[e + 1]
-            if xa >= hi:
-                break
-            a, b = max(lo, xa), min(hi, xb)
-            if b <= a:
-                continue
-            h = xb - xa
-            base = pos[0] * e
-            for q in range(s_ref.size):
-                x = a + (b - a) * s_ref[q]
-                W = (b - a) * w_ref[q] * _density(amp, k, x, L) * ecc
-                _hermite((x - xa) / h, h, N)
-                th = 0.0
-                for c in range(4):
-                    th += U[base + pos[5 + c]] * N[c]
-                fc = W * math.cos(th)
-                for c in range(4):
-                    out[base + pos[5 + c]] += fc * N[c]
+        base = pos[0] * ids[j, 0]
+        fc = W * math.cos(_theta(U, base, pos, points, j))
+        for a in range(4):
+            out[base + pos[5 + a]] += fc * points[j, 2 + a]
 
 
 @nb.njit(cache=True)
 def add_load_discrete_gradient(U0, U1, data, res):
     """Add ``−∫ p e cos θ̄ sinc(Δθ/2) N_θ`` to ``res``: ``F̄·(U₁ − U₀) = Π_θ(U₁) − Π_θ(U₀)`` exactly,
     ``Π_θ = −∫ p e sin θ`` at the time last set."""
-    nodes, s_ref, w_ref, pos, live, L = data
-    N = np.empty(4)
-    for i in range(live.shape[0]):
-        lo, hi, amp, ecc, k = live[i, 0], live[i, 1], live[i, 2], live[i, 3], live[i, 4]
-        if amp * ecc == 0.0 or not hi > lo:
+    pos, points, ids, count = data[3], data[6], data[7], data[9]
+    for j in range(count[1]):
+        W = points[j, 0] * points[j, 1]
+        if W == 0.0:
             continue
-        for e in range(_first_element(nodes, lo), nodes.size - 1):
-            xa, xb = nodes[e], nodes[e + 1]
-            if xa >= hi:
-                break
-            a, b = max(lo, xa), min(hi, xb)
-            if b <= a:
-                continue
-            h = xb - xa
-            base = pos[0] * e
-            for q in range(s_ref.size):
-                x = a + (b - a) * s_ref[q]
-                W = (b - a) * w_ref[q] * _density(amp, k, x, L) * ecc
-                _hermite((x - xa) / h, h, N)
-                t0 = 0.0
-                t1 = 0.0
-                for c in range(4):
-                    t0 += U0[base + pos[5 + c]] * N[c]
-                    t1 += U1[base + pos[5 + c]] * N[c]
-                half = 0.5 * (t1 - t0)
-                sinc = 1.0 - half * half / 6.0 if abs(half) < 1e-4 else math.sin(half) / half
-                fc = W * math.cos(0.5 * (t0 + t1)) * sinc
-                for c in range(4):
-                    res[base + pos[5 + c]] -= fc * N[c]
+        base = pos[0] * ids[j, 0]
+        t0 = _theta(U0, base, pos, points, j)
+        t1 = _theta(U1, base, pos, points, j)
+        half = 0.5 * (t1 - t0)
+        sinc = 1.0 - half * half / 6.0 if abs(half) < 1e-4 else math.sin(half) / half
+        fc = W * math.cos(0.5 * (t0 + t1)) * sinc
+        for a in range(4):
+            res[base + pos[5 + a]] -= fc * points[j, 2 + a]
 
 
 @nb.njit(cache=True)
 def torque_potential(U, data):
     """``Π_θ(U) = −Σ ∫_patch p e sin θ`` [J] at the time last set (the loads' θ part)."""
-    nodes, s_ref, w_ref, pos, live, L = data
-    N = np.empty(4)
+    pos, points, ids, count = data[3], data[6], data[7], data[9]
     total = 0.0
-    for i in range(live.shape[0]):
-        lo, hi, amp, ecc, k = live[i, 0], live[i, 1], live[i, 2], live[i, 3], live[i, 4]
-        if amp * ecc == 0.0 or not hi > lo:
-            continue
-        for e in range(_first_element(nodes, lo), nodes.size - 1):
-            xa, xb = nodes[e], nodes[e + 1]
-            if xa >= hi:
-                break
-            a, b = max(lo, xa), min(hi, xb)
-            if b <= a:
-                continue
-            h = xb - xa
-            base = pos[0] * e
-            for q in range(s_ref.size):
-                x = a + (b - a) * s_ref[q]
-                W = (b - a) * w_ref[q] * _density(amp, k, x, L) * ecc
-                _hermite((x - xa) / h, h, N)
-                th = 0.0
-                for c in range(4):
-                    th += U[base + pos[5 + c]] * N[c]
-                total -= W * math.sin(th)
+    for j in range(count[1]):
+        W = points[j, 0] * points[j, 1]
+        if W != 0.0:
+            total -= W * math.sin(_theta(U, pos[0] * ids[j, 0], pos, points, j))
     return total
 
 
@@ -276,17 +281,11 @@ class LiveLoads(Term):
         st = model.term_state(self.name)
         if not st:
             n, m = model.space.n_dofs, len(self.loads)
-            moving = np.array([load.speed != 0.0 for load in self.loads])
-            # a fixed load's w vector is its shape's vector times p·factor(t): computed once
             data = model.slot("loads")
-            live, unit = data[4], np.zeros((m, n))
-            for i, load in enumerate(self.loads):
-                if not moving[i]:
-                    live[i, :] = (*load.patch(0.0, data[5]), 1.0, load.e, load.sine_index)
-                    add_load_vector(data, unit[i], 1.0, np.arange(m) == i)
-            live[:] = 0.0
-            st.update(t=None, scale=1.0, vector=np.zeros(n), unit=unit, moving=moving, amps=np.zeros(m),
-                      any_moving=bool(moving.any()))
+            moving = np.array([load.speed != 0.0 for load in self.loads], dtype=np.bool_)
+            table = load_table(self.loads, data[5])
+            make_fixed_points(data, table, moving)  # a fixed load's points are made once
+            st.update(t=None, scale=1.0, vector=np.zeros(n), moving=moving, amps=np.zeros(m), table=table)
         return st
 
     def set_scale(self, model, scale: float) -> None:
@@ -295,25 +294,25 @@ class LiveLoads(Term):
         st["scale"], st["t"] = float(scale), None
 
     def set_time(self, model, t: float) -> None:
-        """Fill the slot's ``live`` rows for time ``t`` [s] in place and the w vector
-        ``Σ p·factor(t)·(unit vector)`` of the fixed loads plus the moving ones' integrals."""
+        """The loads at time ``t`` [s]: the slot's rows and points and the w vector, in place
+        (:func:`set_loads_time`, the compiled time loop's own call)."""
         st = self._state(model)
         if st["t"] == t:
             return
         st["t"] = t
-        data = model.slot("loads")
-        live, L, scale, amps = data[4], data[5], st["scale"], st["amps"]
-        for i, load in enumerate(self.loads):
-            lo, hi = load.patch(t, L)
-            amp = load.p * load.factor(t) * scale
-            amps[i] = amp
-            row = live[i]
-            row[0], row[1], row[2], row[3], row[4] = lo, hi, amp, load.e, load.sine_index
-        vec = st["vector"]
-        vec[:] = 0.0
-        _combine(amps, st["unit"], vec)
-        if st["any_moving"]:
-            add_load_vector(data, vec, 1.0, st["moving"])
+        set_loads_time(t, *self.time_data(model))
+
+    def time_data(self, model) -> tuple:
+        """``(table, scale, moving, slot data, amps, vector)``: the arguments of
+        :func:`set_loads_time` after ``t``, the arrays this model's loads live in.  A compiled
+        caller that sets the time itself must call :meth:`forget_time` afterwards."""
+        st = self._state(model)
+        return st["table"], float(st["scale"]), st["moving"], model.slot("loads"), st["amps"], st["vector"]
+
+    def forget_time(self, model) -> None:
+        """The time last set is unknown (a compiled loop has set others): the next
+        :meth:`set_time` recomputes."""
+        self._state(model)["t"] = None
 
     def add_load_vector(self, model, f: np.ndarray) -> None:
         """``f += f_w(t)``, the w part at the time last set (allocation-free)."""

@@ -19,7 +19,7 @@ import logging
 import numpy as np
 
 from ..case import Case
-from ..integrators import NewtonError, State, loop, scheme_from_settings
+from ..integrators import NewtonError, State, forcing, loop, scheme_from_settings
 from ..modal.projection import SineProjector
 from ..model import Model
 from ..monitors import Row, StabilityMonitor
@@ -153,7 +153,7 @@ class FERun(Run):
 
     def items(self):
         """The states handed to the observers: every step when an observer wants each one
-        (``every_step``) or the model's loads vary in time, else the output rows only, the
+        (``every_step``) or the scheme has no compiled stage, else the output rows only, the
         steps between them advanced in one compiled call (:func:`femmelan.integrators.loop.advance`),
         and every ``sample_every``-th step if an observer asks for it (``step_interval``: the
         validity monitor), in compiled calls of that many steps.  All paths compute the same
@@ -165,7 +165,7 @@ class FERun(Run):
         else:
             state = self.start_state
         compiled = loop.compiled(self._stepper(0))
-        every = 1 if self.every_step or not self.model.constant_loads or not compiled else self.every
+        every = 1 if self.every_step or not compiled else self.every
         sample = self.sample_every if 0 < self.sample_every < every else 0  # the monitors' steps between rows
         while state.step < self.n_steps:
             target = min((state.step // every + 1) * every, self.n_steps)
@@ -190,24 +190,25 @@ class FERun(Run):
             new = dataclasses.replace(new, t=new.step * self.dt, newton_iterations=iterations)
             return new, self.monitor.update(new, None)
         if not hasattr(self, "_loop"):
-            kind, params, workspaces, stages, stage_dt = loop.chunk_data(stepper)
             m = self.monitor
-            self._loop = (kind, params, workspaces, stages, stage_dt, self.model.mass_band,
-                          self.model.stiffness_band, self.model.external_force(0.0),
-                          self.space.constrained.astype(np.int64), m.P_theta, m.P_w, m.max_theta, m.max_w, m.onset,
-                          float(self.criterion.level), float(self.criterion.horizon),
+            self._loop = (*loop.chunk_data(stepper), self.model.mass_band, self.model.stiffness_band,
+                          self.space.constrained.astype(np.int64), m.P_theta, m.P_w,
+                          m.max_theta, m.max_w, m.onset, float(self.criterion.level), float(self.criterion.horizon),
                           bool(self.case.stability.stop_when_unstable),
                           np.zeros((8, self.space.n_dofs)), np.zeros(5, dtype=np.int64))
         U, V, A = (np.array(a, dtype=float) for a in (state.U, state.V, state.A))
-        out = self._loop[-1]
+        out, flow = self._loop[-1], self._loop[5][11]
+        flow[:2] = state.dissipated, state.work
         loop.advance(n, state.step, self.dt, U, V, A, *self._loop)
+        forcing.forget_time(self.model)
         done, status, total, largest, last = (int(v) for v in out)
         self.iterations += total
         self.max_iterations = max(self.max_iterations, largest)
         step = state.step + done
         if done:
             self.monitor.t_last = step * self.dt
-        new = State(t=step * self.dt, U=U, V=V, A=A, step=step, newton_iterations=last if done else 0)
+        new = State(t=step * self.dt, U=U, V=V, A=A, step=step, newton_iterations=last if done else 0,
+                    dissipated=float(flow[0]), work=float(flow[1]))
         return (new if done else state), status == loop.STOPPED_UNSTABLE
 
     @property

@@ -209,7 +209,7 @@ def plan_batches(cases: Sequence[Case], workers: int) -> list[list[int]]:
 def _ensemble_ready(run, stepper) -> bool:
     """Whether the ensemble runs this model and scheme exactly as the single run does."""
     massless = getattr(run.model, "massless_dofs", None)
-    return (loop.compiled(stepper) and run.model.constant_loads
+    return (loop.compiled(stepper) and run.model.constant_loads and run.model.damping_operator is None
             and (massless is None or np.size(massless) == 0))
 
 
