@@ -3,7 +3,8 @@
     python scripts/bench.py [--repeats 5] [--quick] [--processes] [--steps-only] [--hangers] [--runs]
 
 ``--runs``: the tables of the README's speed paragraph in one run: whole ``femmelan run``
-processes with the default output against none, the Newton iteration inside a run
+processes with the default output against none and against a bare compiled loop of the
+same run (one call, no rows), the Newton iteration inside a run
 against the isolated one, the batch throughput of ensembles (run-seconds per
 core-second) against one run at a time and B = 1, the modal run.
 
@@ -112,6 +113,17 @@ from femmelan.simulation import simulate
 simulate(load_case({case!r}, {sets!r}), output={output!r}, overwrite=True)
 """
 
+#: the baseline: the same run as one call of the compiled time loop (the criterion's watch
+#: inside), no output rows, no observers, no summary
+BARE_SCRIPT = """
+from femmelan.case import load_case
+from femmelan.runners.fe import FERun
+run = FERun(load_case({case!r}, {sets!r}))
+run.monitor.start(run.info)
+state, _ = run._chunk(run.initial, run.n_steps)
+assert state.step == run.n_steps
+"""
+
 #: the whole-process rows: N, dt [s], t_end [s] (N = 4096 for 12 s: 1200 steps, 120 rows)
 PROCESS_RUNS = ((64, 0.01, 120.0), (512, 0.01, 120.0), (4096, 0.01, 12.0))
 
@@ -121,7 +133,8 @@ def whole_process(elements, dt, t_end, variant: str) -> float:
     cache load included): ``"cli"`` as a user starts it, ``femmelan run CASE -o OUT.h5
     --force --no-progress`` with the default output (HDF5 + XDMF, fields, a row every
     0.1 s); ``"output"`` the same ``simulate`` call with that output in a bare script;
-    ``"none"`` the script without an output file (the run alone)."""
+    ``"none"`` the script without an output file (the run alone); ``"bare"`` the whole run as
+    one compiled call (:data:`BARE_SCRIPT`)."""
     case = str(Path(__file__).resolve().parents[1] / "cases" / "tacoma.toml")
     sets = [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}"]
     with tempfile.TemporaryDirectory() as tmp:
@@ -130,6 +143,8 @@ def whole_process(elements, dt, t_end, variant: str) -> float:
             cmd = [sys.executable, "-m", "femmelan", "run", case, "-o", out, "--force", "--no-progress"]
             for item in sets:
                 cmd += ["--set", item]
+        elif variant == "bare":
+            cmd = [sys.executable, "-c", BARE_SCRIPT.format(case=case, sets=sets)]
         else:
             script = PROCESS_SCRIPT.format(case=case, sets=sets, output=out if variant == "output" else None)
             cmd = [sys.executable, "-c", script]
@@ -143,16 +158,16 @@ def output_cost(repeats: int) -> None:
     print(f"whole processes, 120 s Tacoma runs (N = 4096: 12 s), default output against none "
           f"(wall time, median of {repeats}, the variants interleaved)")
     print(f"{'N':>6s} {'dt':>6s} {'t_end':>6s} {'femmelan run':>13s} {'script+output':>14s} {'no output':>10s} "
-          f"{'run/none':>9s} {'output/none':>12s}")
+          f"{'bare loop':>10s} {'run/none':>9s} {'output/none':>12s} {'run/bare':>9s}")
     for elements, dt, t_end in PROCESS_RUNS:
         whole_process(elements, dt, t_end, "none")  # warm the kernel cache and the file system
-        samples = {v: [] for v in ("cli", "output", "none")}
+        samples = {v: [] for v in ("cli", "output", "none", "bare")}
         for _ in range(repeats):
             for variant in samples:
                 samples[variant].append(whole_process(elements, dt, t_end, variant))
-        cli, out, none = (statistics.median(samples[v]) for v in ("cli", "output", "none"))
-        print(f"{elements:6d} {dt:6.3f} {t_end:6.0f} {cli:11.2f} s {out:12.2f} s {none:8.2f} s {cli / none:9.3f} "
-              f"{out / none:12.3f}")
+        cli, out, none, bare = (statistics.median(samples[v]) for v in ("cli", "output", "none", "bare"))
+        print(f"{elements:6d} {dt:6.3f} {t_end:6.0f} {cli:11.2f} s {out:12.2f} s {none:8.2f} s {bare:8.2f} s "
+              f"{cli / none:9.3f} {out / none:12.3f} {cli / bare:9.3f}")
 
 
 def in_run_iteration_costs(repeats: int) -> None:

@@ -62,9 +62,11 @@ def supported(model) -> bool:
 
 def forcing_data(model) -> tuple:
     """``(C band, C rows, C weights, load table, scale, moving, loads slot data, amplitudes,
-    w vector, dead load, work rows (6, n), flow (3,))`` of ``model``; ``flow``
-    holds ``(D, W)`` [J], accumulated in place by :func:`add_flow`, and the time [s] of the
-    trapezoid's start values ``f_L(U₀, t₀)`` in the work rows."""
+    w vector, dead load, work rows (6, n), flow (3,), the cables' quadrature-point values, whether
+    they are active)`` of ``model``; ``flow`` holds ``(D, W)`` [J], accumulated in place by
+    :func:`add_flow`, and the time [s] of the trapezoid's start values ``f_L(U₀, t₀)`` in the
+    work rows.  The cables' values (``cos θ`` per quadrature point, :mod:`~femmelan.model.kernels`)
+    are those of Newton's last iterate after a stage: Newmark's end-of-step torque reads them."""
     n = model.space.n_dofs
     C = model.damping_operator
     if C is None:
@@ -77,7 +79,9 @@ def forcing_data(model) -> tuple:
     else:
         loads = (np.zeros((0, len(TABLE_COLUMNS))), 1.0, np.zeros(0, dtype=np.bool_), model.slot("loads"),
                  np.zeros(0), np.zeros(n))
-    return (*damping, *loads, np.ascontiguousarray(model.dead_load), np.zeros((6, n)), np.array([0.0, 0.0, np.nan]))
+    cables = model.slot("cables")
+    return (*damping, *loads, np.ascontiguousarray(model.dead_load), np.zeros((6, n)), np.array([0.0, 0.0, np.nan]),
+            cables[5], bool(cables[1] != 0.0 or cables[3] != 0.0))
 
 
 def forget_time(model) -> None:
@@ -103,13 +107,14 @@ def external_at(fc, t):
 
 
 @nb.njit(cache=True)
-def _live_force(fc, U, t, out):
-    """``out = f_L(U, t) = f_w(t) + ∫ p e cos θ N_θ`` (sets the loads' time)."""
+def _live_force(fc, U, t, out, reuse):
+    """``out = f_L(U, t) = f_w(t) + ∫ p e cos θ N_θ`` (sets the loads' time); with ``reuse``
+    the cables' ``cos θ`` at ``U`` on whole elements (Newton's last iterate is ``U``)."""
     data, vec = fc[6], fc[8]
     set_loads_time(t, fc[3], fc[4], fc[5], data, fc[7], vec)
     for i in range(out.size):
         out[i] = vec[i]
-    add_torque(U, data, out)
+    add_torque(U, data, out, fc[12], reuse and fc[13])
 
 
 @nb.njit(cache=True)
@@ -156,7 +161,7 @@ def prime(kind, fc, U, V, t, damping):
         work[_C0][:] = 0.0
         add_damping_force(band, rows, weights, V, work[_C0], 1.0)
     if table.shape[0] and not flow[2] == t:
-        _live_force(fc, U, t, work[_F0])
+        _live_force(fc, U, t, work[_F0], False)
         flow[2] = t
 
 
@@ -198,7 +203,7 @@ def add_flow(kind, fc, t0, dt, U0, U1, V1):
     if loaded:
         f0, f1 = work[_F0], work[_F1]
         t1 = t0 + dt
-        _live_force(fc, U1, t1, f1)
+        _live_force(fc, U1, t1, f1, kind == NEWMARK)  # Newmark's Newton unknown is U₁
         flow[1] += _half_dot_sum(U0, U1, f0, f1)
         f0[:] = f1
         flow[2] = t1

@@ -255,14 +255,20 @@ class StagedStepper(NewtonStepper):
         p, ws, mass, stiffness, constrained, fc = self._stage_data()
         U0, V0, A0 = (np.ascontiguousarray(a, dtype=float) for a in (state.U, state.V, state.A))
         U, V, A, U_pred = (np.empty_like(U0) for _ in range(4))
-        fc[11][:] = state.dissipated, state.work, np.nan
-        forcing.prime(self.kind, fc, U0, V0, state.t, True)
+        # the trapezoid's start values are carried from the last step when it returned this
+        # state (as in the loop, so that both paths give the same numbers)
+        carried = getattr(self, "_last", None) is not None and self._last[0] is state.U and self._last[1] is state.V
+        fc[11][0], fc[11][1] = state.dissipated, state.work
+        if not carried:
+            fc[11][2] = np.nan
+        forcing.prime(self.kind, fc, U0, V0, state.t, not carried)
         status, its = _stage(self.kind, p, ws, state.t, self.dt, U0, V0, A0, U, V, A, U_pred, self._rhs, mass,
                              stiffness, constrained, fc)
         forcing.forget_time(self.model)
         if status != CONVERGED:
             raise NewtonError(state.step + 1, state.t, self.dt, STATUS_TEXT[status], self.newton.history[: its + 1])
         self.newton.total_iterations += its
+        self._last = (U, V)
         return State(t=state.t + self.dt, U=U, V=V, A=A, step=state.step + 1, newton_iterations=its,
                      dissipated=float(fc[11][0]), work=float(fc[11][1]))
 

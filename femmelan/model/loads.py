@@ -210,15 +210,17 @@ def add_load_terms(U, data, res, band, with_band, qp, reuse):
 
 
 @nb.njit(cache=True)
-def add_torque(U, data, out):
-    """``out += ∫ p e cos θ N_θ`` [N m]: the θ part of the load force ``f_L`` at the time last set."""
+def add_torque(U, data, out, qp, reuse):
+    """``out += ∫ p e cos θ N_θ`` [N m]: the θ part of the load force ``f_L`` at the time last
+    set (``qp``, ``reuse``: as in :func:`add_load_terms`)."""
     pos, points, ids, count = data[3], data[6], data[7], data[9]
     for j in range(count[1]):
         W = points[j, 0] * points[j, 1]
         if W == 0.0:
             continue
-        base = pos[0] * ids[j, 0]
-        fc = W * math.cos(_theta(U, base, pos, points, j))
+        e, q = ids[j, 0], ids[j, 1]
+        base = pos[0] * e
+        fc = W * (qp[e, q, 0] if reuse and q >= 0 else math.cos(_theta(U, base, pos, points, j)))
         for a in range(4):
             out[base + pos[5 + a]] += fc * points[j, 2 + a]
 
@@ -333,4 +335,4 @@ class LiveLoads(Term):
         """``out += f_L(U) = ∫ p N_w + ∫ p e cos θ N_θ`` at the time last set (allocation-free)."""
         np.add(out, self._state(model)["vector"], out=out)
         if self.eccentric:
-            add_torque(U, model.slot("loads"), out)
+            add_torque(U, model.slot("loads"), out, model.slot("cables")[5], False)

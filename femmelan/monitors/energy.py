@@ -3,7 +3,7 @@
 The total is the sum of the model's energy terms (MODEL.md §2) that every output
 :class:`~femmelan.monitors.base.Row` carries in ``row.energy["total"]``; with damping and
 live loads the rows also carry ``dissipated`` (``D(t) = ∫ VᵀCV``) and ``external_work``
-(``W(t) = ∫ Vᵀ f_L``), accumulated by the scheme (:mod:`femmelan.integrators.flow`), and
+(``W(t) = ∫ Vᵀ f_L``), accumulated by the scheme (:mod:`femmelan.integrators.forcing`), and
 the summary reports the balance ``E(t) + D(t) − W(t) − E(0)`` (MODEL.md §9), relative to
 the largest of ``|E(0)|``, ``|E(t)|``, ``D`` and ``|W|`` seen (a driven run from rest has
 ``E(0) = 0``).
