@@ -1,6 +1,6 @@
 """Study: live loads, damping and driven motion of the Tacoma case (issue 13, docs/loads.md).
 
-    python scripts/study_loads.py [--parts static,influence,resonance,threshold] [--workers 2] [--out docs/loads]
+    python scripts/study_loads.py [--parts static,influence,resonance,threshold,...] [--workers 2] [--out docs/loads]
 
 Parts (results in ``<out>/<part>.json``; docs/loads.md quotes them):
 
@@ -18,7 +18,16 @@ Parts (results in ``<out>/<part>.json``; docs/loads.md quotes them):
   (cases/driven9.toml: criterion of MODEL.md §5 on the seed of 1e-5 rad, 120 s): a scan
   and a bisection with femmelan's scan_and_bisect, the runs through the run cache;
 - ``driven``: the histories w̄₉, w̄₁, |θ̄₁| of the driven case at three forcing amplitudes
-  (below, at and above the threshold of ``threshold``), figure ``driven.png``.
+  (below, at and above the threshold of ``threshold``), figure ``driven.png``;
+- ``classical``: the classical deflection theory (femmelan/studies/deflection.py: constant H,
+  ξ = 1, sine series) beside the nonlinear and linearized FE solutions of ``static``, with the
+  series' convergence in the number of sines, figure ``classical.png``;
+- ``backbone``: the frequency of the free undamped mode 9 against its amplitude (N = 64);
+- ``threshold_frequency``: the driven threshold p_th at the forcing frequencies f₉·``--factors``
+  (120 s), and the peak |w̄₉| of the run just above each threshold, figure
+  ``threshold_frequency.png``;
+- ``threshold_horizon``: the driven threshold at f₉ with ``--horizon`` (default 240 s) as the
+  run's end and the criterion's horizon.
 """
 
 from __future__ import annotations
@@ -68,6 +77,82 @@ def part_static(out: Path) -> dict:
             path.unlink()
         print(f"{name}: w_mid {res.summary['w_mid']:.4f} m (linear {lin['w_mid']:.4f}), w_max "
               f"{res.summary['w_max']:.4f} (linear {lin['w_max']:.4f}), theta {res.summary['theta_maxabs']:.4g}")
+    return {"elements": 128, "cases": rows}
+
+
+def _classical_loads(case) -> list[tuple[float, float, float, float]]:
+    """The case's static loads as ``(p [N/m], x0 [m], x1 [m], e [m])`` patches of the classical theory."""
+    from femmelan.static import static_loads
+
+    L = case.bridge.L
+    loads = []
+    for ld in static_loads(case):
+        if ld.shape != "uniform":
+            raise ValueError("the classical series here takes uniform patches only")
+        loads.append((ld.p * math.cos(ld.phase), ld.x0, ld.end(L), ld.e))
+    return loads
+
+
+CLASSICAL_KEYS = ("w_mid", "w_max", "x_w_max", "w_min", "x_w_min", "theta_maxabs", "x_theta_maxabs",
+                  "tension_increment_plus", "tension_increment_minus")
+
+
+def part_classical(out: Path) -> dict:
+    """The classical deflection theory (femmelan/studies/deflection.py: H constant, ξ = 1) beside
+    the FE's nonlinear and linearized static solutions (N = 128) for the loads of ``static``; the
+    series' convergence in the number of sines; figure ``classical.png``."""
+    from matplotlib.figure import Figure
+
+    from femmelan.static import linearized, solve_static, static_summary
+    from femmelan.studies.deflection import (ClassicalBridge, deflection_series, deflection_summary,
+                                             series_values)
+
+    rows = []
+    fig = Figure(figsize=(8, 8), layout="constrained", dpi=110)
+    axes = fig.subplots(len(STATIC_CASES), 1, sharex=True)
+    for ax, (name, sets) in zip(axes, STATIC_CASES.items()):
+        case = load_case(ROOT / "cases" / "tacoma.toml", sets)
+        res = solve_static(case)
+        U_lin = linearized(res.model)
+        lin = static_summary(res.model, U_lin)
+        K0 = res.model.tangent(np.zeros(res.model.space.n_dofs))  # b₀± = ∂Γ±/∂U at rest (rank-two rows)
+        lin["tension_increment_linear_plus"], lin["tension_increment_linear_minus"] = \
+            (float(v) for v in res.model.kc * (K0.b @ U_lin))
+        cb = ClassicalBridge.from_bridge(case.bridge)
+        loads = _classical_loads(case)
+        t0 = time.perf_counter()
+        series = {n: deflection_series(cb, loads, n) for n in (125, 250, 500, 1000, 2000, 4000)}
+        sums = {n: deflection_summary(s) for n, s in series.items()}
+        wall = time.perf_counter() - t0
+        ref = sums[4000]
+        convergence = {n: max(abs(sm[k] - ref[k]) / max(abs(ref[k]), 1e-300)
+                              for k in ("w_mid", "w_max", "w_min", "theta_maxabs") if abs(ref[k]) > 0)
+                       for n, sm in sums.items() if n < 4000}
+        x = np.linspace(0, cb.L, 1025)
+        sp = res.model.space
+        curves = {"nonlinear": sp.evaluate(res.U, "w", x), "FE linearized": sp.evaluate(U_lin, "w", x),
+                  "classical": series_values(series[4000].w, x, cb.L)}
+        at = {k: np.interp([cb.L / 16, cb.L / 8, cb.L / 4], x, v).tolist() for k, v in curves.items()}
+        rows.append({"case": name, "overrides": sets, "terms": 4000, "series_wall_time_all_n": wall,
+                     "series_convergence_max_rel": convergence,
+                     "nonlinear": {k: res.summary[k] for k in CLASSICAL_KEYS},
+                     "linear": {k: lin[k] for k in (*CLASSICAL_KEYS, "tension_increment_linear_plus",
+                                                    "tension_increment_linear_minus")}, "classical": ref,
+                     "w_at_L16_L8_L4": at})
+        for (label, v), style in zip(curves.items(), ("-", "--", ":")):
+            ax.plot(x, v, style, lw=1.2, label=label)
+        ax.set_title(name, fontsize=9)
+        ax.set_ylabel("w [m] (down)")
+        ax.invert_yaxis()
+        ax.grid(alpha=0.3)
+        print(f"{name}: classical w_mid {ref['w_mid']:.4f}, w_max {ref['w_max']:.4f} at {ref['x_w_max']:.1f}, "
+              f"theta {ref['theta_maxabs']:.5f}, h {ref['tension_increment_plus']:.4g} "
+              f"{ref['tension_increment_minus']:.4g}; series {convergence}")
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("x [m]")
+    fig.suptitle("Tacoma, N = 128: FE nonlinear, FE linearized (H/ξ², rank two), classical (H, ξ = 1)",
+                 fontsize=10)
+    fig.savefig(out / "classical.png")
     return {"elements": 128, "cases": rows}
 
 
@@ -170,20 +255,27 @@ def _figure_resonance(runs, info, p0, path):
 
 
 class _Verdict:
-    """Picklable verdict ``p -> unstable`` of the driven case, through the run cache."""
+    """Picklable verdict ``p -> unstable`` of the driven case (with the overrides ``sets``), through
+    the run cache."""
 
-    def __init__(self, cache_dir: str):
+    def __init__(self, cache_dir: str, sets: tuple[str, ...] = ()):
         self.cache_dir = cache_dir
+        self.sets = tuple(sets)
+
+    def case(self, p: float):
+        return load_case(DRIVEN, [*self.sets, f"load.0.p={p}"])
 
     def __call__(self, p: float) -> bool:
         from femmelan.studies.cache import RunCache
         from femmelan.studies.runs import run_many
 
-        case = load_case(DRIVEN, [f"load.0.p={p}"])
-        return bool(run_many([case], cache=RunCache(self.cache_dir))[0]["unstable"])
+        return bool(run_many([self.case(p)], cache=RunCache(self.cache_dir))[0]["unstable"])
 
 
-def part_threshold(out: Path, workers: int, cache: str, lo: float, hi: float, n_scan: int, tol: float) -> dict:
+def _threshold(workers: int, cache: str, lo: float, hi: float, n_scan: int, tol: float,
+               sets: tuple[str, ...] = ()) -> dict:
+    """``scan_and_bisect`` of the driven case's forcing amplitude p [N/m] on [lo, hi], with the
+    overrides ``sets``; every run it evaluated, with its onset and hanger validity."""
     from concurrent.futures import ProcessPoolExecutor
 
     from femmelan.studies.cache import RunCache
@@ -191,17 +283,124 @@ def part_threshold(out: Path, workers: int, cache: str, lo: float, hi: float, n_
     from femmelan.studies.threshold import scan_and_bisect
 
     t0 = time.perf_counter()
+    verdict = _Verdict(cache, sets)
     with ProcessPoolExecutor(workers) as pool:
-        result = scan_and_bisect(_Verdict(cache), lo, hi, n_scan=n_scan, tol=tol, executor=pool,
+        result = scan_and_bisect(verdict, lo, hi, n_scan=n_scan, tol=tol, executor=pool,
                                  points_per_round=workers)
     evaluated = sorted({e["amplitude"] for e in result.evaluations})
-    summaries = run_many([load_case(DRIVEN, [f"load.0.p={p}"]) for p in evaluated], cache=RunCache(cache))
+    summaries = run_many([verdict.case(p) for p in evaluated], cache=RunCache(cache))
     runs = [{"p": p, "unstable": s["unstable"], "onset": s["onset"], "max_growth": s["max_growth"],
-             "t_final": s["t_final"]} for p, s in zip(evaluated, summaries)]
-    data = {"threshold": result.threshold, "bracket": result.bracket, "scan": [lo, hi, n_scan], "tol": tol,
-            "runs": runs, "wall_time": time.perf_counter() - t0}
-    print(f"driven threshold p = {result.threshold} N/m, bracket {result.bracket}")
+             "t_final": s["t_final"], "run_wall_time": s["wall_time"], "hangers_slack": s.get("hangers_slack"),
+             "first_slack_time": s.get("first_slack_time"), "min_hanger_ratio": s.get("min_hanger_ratio"),
+             "cables_slack": s.get("cables_slack")} for p, s in zip(evaluated, summaries)]
+    return {"overrides": list(sets), "threshold": result.threshold, "bracket": result.bracket,
+            "scan": [lo, hi, n_scan], "tol": tol, "runs": runs, "wall_time": time.perf_counter() - t0}
+
+
+def part_threshold(out: Path, workers: int, cache: str, lo: float, hi: float, n_scan: int, tol: float) -> dict:
+    data = _threshold(workers, cache, lo, hi, n_scan, tol)
+    print(f"driven threshold p = {data['threshold']} N/m, bracket {data['bracket']}")
     return data
+
+
+#: forcing frequencies of ``threshold_frequency``, in units of f₉ = 0.6903 Hz: the backbone of mode 9
+#: bends up (hardening: +1.3 % at 1 m, +3 % at 1.5 m, +5.8 % at 2 m, ``backbone``), so mostly above f₉
+FREQUENCY_FACTORS = (0.98, 1.0, 1.01, 1.02, 1.03, 1.04, 1.05, 1.07)
+F9 = 0.6903  # Hz, cases/driven9.toml
+
+
+def _driven_peak(args) -> dict:
+    """max |w̄₉| [m] and its time, and the amplitude of w̄₉ over the last 30 s, of one driven run."""
+    from femmelan.simulation import simulate
+
+    sets, directory = args
+    case = load_case(DRIVEN, [*sets, "output.interval=0.05", "output.fields=false", "output.xdmf=false"])
+    path = Path(directory) / f"peak_{abs(hash(tuple(sets)))}.h5"
+    result = simulate(case, output=path, overwrite=True)
+    res = open_result(path)
+    t, w9 = res.time, res.modal["w"][:, 8]
+    i = int(np.argmax(np.abs(w9)))
+    late = np.abs(w9[t >= t[-1] - 30.0]).max()
+    return {"overrides": list(sets), "max_abs_w9": float(abs(w9[i])), "t_max_abs_w9": float(t[i]),
+            "late_max_abs_w9": float(late), "unstable": result.unstable, "onset": result.stability.get("onset"),
+            "wall_time": result.wall_time}
+
+
+def part_threshold_frequency(out: Path, workers: int, cache: str, lo: float, hi: float, n_scan: int,
+                             tol: float, factors=FREQUENCY_FACTORS) -> dict:
+    """The driven threshold p_th at the forcing frequencies f₉·FREQUENCY_FACTORS (120 s), and the
+    peak vertical amplitude of the run just above each threshold (or at ``hi`` without one)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    rows = []
+    for factor in factors:
+        f = F9 * factor
+        data = _threshold(workers, cache, lo, hi, n_scan, tol, (f"load.0.frequency={f!r}",))
+        data.update(factor=factor, frequency=f)
+        rows.append(data)
+        print(f"f = {f:.5f} Hz ({factor} f9): p_th = {data['threshold']} N/m, bracket {data['bracket']}, "
+              f"{data['wall_time']:.0f} s")
+    with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(workers) as pool:
+        jobs = [((f"load.0.frequency={r['frequency']!r}", f"load.0.p={r['bracket'][1] if r['threshold'] else hi}"),
+                 tmp) for r in rows]
+        for r, peak in zip(rows, pool.map(_driven_peak, jobs)):
+            r["peak_run"] = peak
+    _figure_threshold_frequency(rows, out / "threshold_frequency.png")
+    return {"f9": F9, "rows": rows}
+
+
+def _figure_threshold_frequency(rows, path):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.5, 4), layout="constrained", dpi=110)
+    ax = fig.subplots()
+    for r in rows:
+        for run in r["runs"]:
+            ax.plot(r["factor"], run["p"] / 1e3, "x" if run["unstable"] else "o", ms=4,
+                    color="C3" if run["unstable"] else "C0", mfc="none")
+    ok = [r for r in rows if r["threshold"]]
+    ax.plot([r["factor"] for r in ok], [r["threshold"] / 1e3 for r in ok], "-", color="k", lw=1.2,
+            label="threshold p_th (120 s)")
+    ax.plot([], [], "o", color="C0", mfc="none", label="stable run")
+    ax.plot([], [], "x", color="C3", label="unstable run")
+    ax.set_xlabel("forcing frequency / f₉   (f₉ = 0.6903 Hz)")
+    ax.set_ylabel("forcing amplitude p [kN/m]")
+    ax.set_title("mode 9 driven by p sin(9πx/L) sin(2πft), ζ = 0.5 %: torsional onset within 120 s", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path)
+
+
+def part_threshold_horizon(out: Path, workers: int, cache: str, lo: float, hi: float, n_scan: int,
+                           tol: float, horizon: float = 240.0) -> dict:
+    """The driven threshold at f₉ with the criterion's horizon (and the run) ``horizon`` [s]."""
+    data = _threshold(workers, cache, lo, hi, n_scan, tol, (f"time.t_end={horizon}", f"stability.horizon={horizon}"))
+    data["horizon"] = horizon
+    print(f"driven threshold at f9, horizon {horizon} s: p = {data['threshold']} N/m, bracket {data['bracket']}")
+    return data
+
+
+def backbone(amplitudes=(0.01, 0.5, 1.0, 1.5, 2.0), t_end: float = 30.0) -> list[dict]:
+    """Free undamped vibration of mode 9 (Tacoma, N = 64, dt = 5 ms) at the amplitudes a [m]: the
+    frequency of w̄₉ [Hz] from its zero crossings over ``t_end`` s (the backbone of the resonance)."""
+    from femmelan.simulation import simulate
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for a in amplitudes:
+            case = load_case(ROOT / "cases" / "tacoma.toml", ["mesh.elements=64", "time.dt=0.005",
+                             f"initial.amplitude={a}", f"time.t_end={t_end}", "output.interval=0.01",
+                             "output.fields=false", "output.xdmf=false"])
+            path = Path(tmp) / "free.h5"
+            simulate(case, output=path, overwrite=True)
+            res = open_result(path)
+            t, w = res.time, res.modal["w"][:, 8]
+            i = np.flatnonzero(np.sign(w[:-1]) * np.sign(w[1:]) < 0)
+            tc = t[i] - w[i] * (t[i + 1] - t[i]) / (w[i + 1] - w[i])
+            rows.append({"amplitude": a, "frequency": (len(tc) - 1) / (2 * (tc[-1] - tc[0])),
+                         "max_abs_w9": float(np.abs(w).max()), "min_w1": float(res.modal["w"][:, 0].min())})
+            print(f"a = {a} m: f = {rows[-1]['frequency']:.5f} Hz")
+    return rows
 
 
 def _driven_run(args) -> dict:
@@ -261,6 +460,9 @@ def main() -> None:
     parser.add_argument("--range", default="1000:16000", help="forcing amplitudes [N/m] of the threshold scan")
     parser.add_argument("--scan", type=int, default=6)
     parser.add_argument("--tol", type=float, default=250.0)
+    parser.add_argument("--factors", default=",".join(map(str, FREQUENCY_FACTORS)),
+                        help="forcing frequencies of threshold_frequency, in units of f9")
+    parser.add_argument("--horizon", type=float, default=240.0, help="horizon [s] of threshold_horizon")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     out = Path(args.out)
@@ -272,6 +474,13 @@ def main() -> None:
                 "resonance": lambda: part_resonance(out, args.workers),
                 "threshold": lambda: part_threshold(out, args.workers, args.cache, lo, hi, args.scan, args.tol),
                 "driven": lambda: part_driven(out, args.workers, [10000.0, 14444.4, 16000.0]),
+                "classical": lambda: part_classical(out),
+                "backbone": lambda: {"runs": backbone()},
+                "threshold_frequency": lambda: part_threshold_frequency(
+                    out, args.workers, args.cache, lo, hi, args.scan, args.tol,
+                    tuple(float(v) for v in args.factors.split(","))),
+                "threshold_horizon": lambda: part_threshold_horizon(out, args.workers, args.cache, lo, hi,
+                                                                    args.scan, args.tol, args.horizon),
                 }[part]()
         data["part_wall_time"] = time.perf_counter() - t0
         (out / f"{part}.json").write_text(json.dumps(json.loads(to_json(data)), indent=1))
