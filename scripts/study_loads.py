@@ -26,7 +26,7 @@ Parts (results in ``<out>/<part>.json``; docs/loads.md quotes them):
 - ``threshold_frequency``: the driven threshold p_th at the forcing frequencies f₉·``--factors``
   (120 s), and the peak |w̄₉| of the run just above each threshold, figure
   ``threshold_frequency.png``;
-- ``threshold_horizon``: the driven threshold at f₉ with ``--horizon`` (default 240 s) as the
+- ``threshold_horizon``: the driven threshold at f₉ with each of ``--horizons`` (default 240 s) as the
   run's end and the criterion's horizon.
 """
 
@@ -349,7 +349,9 @@ def part_threshold_frequency(out: Path, workers: int, cache: str, lo: float, hi:
     return {"f9": F9, "rows": rows}
 
 
-def _figure_threshold_frequency(rows, path):
+def _figure_threshold_frequency(rows, path, horizons=()):
+    """p_th against the forcing frequency (every run of the scans marked), and the thresholds at
+    f₉ with the longer ``horizons`` (rows of ``threshold_horizon``)."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(6.5, 4), layout="constrained", dpi=110)
@@ -361,23 +363,43 @@ def _figure_threshold_frequency(rows, path):
     ok = [r for r in rows if r["threshold"]]
     ax.plot([r["factor"] for r in ok], [r["threshold"] / 1e3 for r in ok], "-", color="k", lw=1.2,
             label="threshold p_th (120 s)")
-    ax.plot([], [], "o", color="C0", mfc="none", label="stable run")
-    ax.plot([], [], "x", color="C3", label="unstable run")
+    for i, h in enumerate(horizons):
+        if h["threshold"]:
+            ax.plot(1.0, h["threshold"] / 1e3, "s", color=f"C{i + 2}", ms=6, label=f"p_th at f₉, {h['horizon']:.0f} s")
+    ax.plot([], [], "o", color="C0", mfc="none", label="stable run (120 s)")
+    ax.plot([], [], "x", color="C3", label="unstable run (120 s)")
     ax.set_xlabel("forcing frequency / f₉   (f₉ = 0.6903 Hz)")
     ax.set_ylabel("forcing amplitude p [kN/m]")
-    ax.set_title("mode 9 driven by p sin(9πx/L) sin(2πft), ζ = 0.5 %: torsional onset within 120 s", fontsize=9)
+    ax.set_title("mode 9 driven by p sin(9πx/L) sin(2πft), ζ = 0.5 %: torsional onset within the horizon",
+                 fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.savefig(path)
 
 
+def part_threshold_figure(out: Path) -> dict:
+    """``threshold_frequency.png`` redrawn from ``threshold_frequency.json`` and
+    ``threshold_horizon.json`` (when there)."""
+    rows = json.loads((out / "threshold_frequency.json").read_text())["rows"]
+    hfile = out / "threshold_horizon.json"
+    horizons = json.loads(hfile.read_text())["rows"] if hfile.exists() else ()
+    _figure_threshold_frequency(rows, out / "threshold_frequency.png", horizons)
+    return {"figure": "threshold_frequency.png"}
+
+
 def part_threshold_horizon(out: Path, workers: int, cache: str, lo: float, hi: float, n_scan: int,
-                           tol: float, horizon: float = 240.0) -> dict:
-    """The driven threshold at f₉ with the criterion's horizon (and the run) ``horizon`` [s]."""
-    data = _threshold(workers, cache, lo, hi, n_scan, tol, (f"time.t_end={horizon}", f"stability.horizon={horizon}"))
-    data["horizon"] = horizon
-    print(f"driven threshold at f9, horizon {horizon} s: p = {data['threshold']} N/m, bracket {data['bracket']}")
-    return data
+                           tol: float, horizons=(240.0,)) -> dict:
+    """The driven threshold at f₉ with each of ``horizons`` [s] as the run's end and the criterion's
+    horizon."""
+    rows = []
+    for horizon in horizons:
+        data = _threshold(workers, cache, lo, hi, n_scan, tol,
+                          (f"time.t_end={horizon}", f"stability.horizon={horizon}"))
+        data["horizon"] = horizon
+        rows.append(data)
+        print(f"driven threshold at f9, horizon {horizon} s: p = {data['threshold']} N/m, "
+              f"bracket {data['bracket']}, {data['wall_time']:.0f} s")
+    return {"f9": F9, "rows": rows}
 
 
 def backbone(amplitudes=(0.01, 0.5, 1.0, 1.5, 2.0), t_end: float = 30.0) -> list[dict]:
@@ -462,7 +484,7 @@ def main() -> None:
     parser.add_argument("--tol", type=float, default=250.0)
     parser.add_argument("--factors", default=",".join(map(str, FREQUENCY_FACTORS)),
                         help="forcing frequencies of threshold_frequency, in units of f9")
-    parser.add_argument("--horizon", type=float, default=240.0, help="horizon [s] of threshold_horizon")
+    parser.add_argument("--horizons", default="240", help="horizons [s] of threshold_horizon")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     out = Path(args.out)
@@ -475,15 +497,18 @@ def main() -> None:
                 "threshold": lambda: part_threshold(out, args.workers, args.cache, lo, hi, args.scan, args.tol),
                 "driven": lambda: part_driven(out, args.workers, [10000.0, 14444.4, 16000.0]),
                 "classical": lambda: part_classical(out),
+                "threshold_figure": lambda: part_threshold_figure(out),
                 "backbone": lambda: {"runs": backbone()},
                 "threshold_frequency": lambda: part_threshold_frequency(
                     out, args.workers, args.cache, lo, hi, args.scan, args.tol,
                     tuple(float(v) for v in args.factors.split(","))),
                 "threshold_horizon": lambda: part_threshold_horizon(out, args.workers, args.cache, lo, hi,
-                                                                    args.scan, args.tol, args.horizon),
+                                                                    args.scan, args.tol,
+                    tuple(float(v) for v in args.horizons.split(","))),
                 }[part]()
         data["part_wall_time"] = time.perf_counter() - t0
-        (out / f"{part}.json").write_text(json.dumps(json.loads(to_json(data)), indent=1))
+        if part != "threshold_figure":  # a figure from the other parts' files, no data of its own
+            (out / f"{part}.json").write_text(json.dumps(json.loads(to_json(data)), indent=1))
         print(f"{part}: {data['part_wall_time']:.1f} s")
 
 

@@ -14,8 +14,8 @@ import pytest
 from femmelan.case import load_case
 from femmelan.runners.base import build_model
 from femmelan.static import linearized, static_loads
-from femmelan.studies.deflection import (ClassicalBridge, deflection_series, deflection_summary, series_values,
-                                         uniform_load_exact)
+from femmelan.studies.deflection import (ClassicalBridge, deflection_series, deflection_summary, melan_series,
+                                         series_values, uniform_load_exact)
 
 L, EI, EJ, P = 853.44, 3.234e10, 1.1424e12, 18680.0  # m, N m², N m⁴, N/m
 
@@ -103,3 +103,42 @@ def test_flat_cable_linearization_tends_to_the_classical_theory_as_f_squared():
     ratios = gaps[:-1] / gaps[1:]
     assert np.all((ratios > 3.6) & (ratios < 4.4)), ratios
     assert gaps[-1].max() < 1e-3, gaps
+
+
+def test_melan_theory_tends_to_the_linear_theory_at_small_loads():
+    """Melan's deflection theory (tensions H + h± on the deflection, second-order stretch)
+    differs from the linear series by O(p): the gap falls 10 times with the load."""
+    b = ClassicalBridge.from_bridge(load_case(None).bridge)
+    loads = [(1.0, 0.0, L / 2, 2.0)]
+    gaps = []
+    for scale in (100.0, 10.0):
+        p_loads = [(scale * p, x0, x1, e) for p, x0, x1, e in loads]
+        lin, mel = deflection_series(b, p_loads, 500), melan_series(b, p_loads, 500)
+        gaps.append(max(np.abs(mel.w - lin.w).max() / np.abs(lin.w).max(),
+                        np.abs(mel.theta - lin.theta).max() / np.abs(lin.theta).max()))
+    assert gaps[1] < 3e-4  # 1.3e-4 at 10 N/m on half the span
+    assert 9 < gaps[0] / gaps[1] < 11, gaps
+
+
+def test_melan_theory_under_uniform_load_is_the_beam_string_with_tension_2H_plus_2h():
+    """Without the second-order stretch, a uniform load p gives EI w'''' − (2H + 2h) w'' = p − 2c₂h,
+    so w = (p − 2c₂h) w₁(N = 2H + 2h) and h = kc c₂ (p − 2c₂h) ∫w₁(N): one scalar equation in h,
+    solved here by bisection (independently of the series' Newton)."""
+    from scipy.optimize import brentq
+
+    b = ClassicalBridge.from_bridge(load_case(None).bridge)
+    p = 34500.0
+
+    def unit_integral(N):
+        kappa = math.sqrt(N / b.EI)
+        return (L**3 / 12 + (2 * math.tanh(kappa * L / 2) / kappa - L) / kappa**2) / N
+
+    h = brentq(lambda h: h - b.kc * b.c2 * (p - 2 * b.c2 * h) * unit_integral(2 * b.H + 2 * h), 0.0, 1e8, xtol=1e-6)
+    N = 2 * b.H + 2 * h
+    kappa = math.sqrt(N / b.EI)
+    w_mid = (p - 2 * b.c2 * h) * (L**2 / 8 + (1 / math.cosh(kappa * L / 2) - 1) / kappa**2) / N
+    mel = melan_series(b, [(p, 0.0, L, 0.0)], 2000, stretch=False)
+    assert mel.h_plus == pytest.approx(h, rel=1e-9) and mel.h_minus == pytest.approx(h, rel=1e-9)
+    assert series_values(mel.w, np.array([L / 2]), L)[0] == pytest.approx(w_mid, rel=1e-8)
+    lin = deflection_series(b, [(p, 0.0, L, 0.0)], 2000)
+    assert mel.h_plus < lin.h_plus  # the extra string tension 2h takes a part of the load

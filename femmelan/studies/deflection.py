@@ -25,6 +25,12 @@ compatibility ``∫ (y'/ξ) u'`` instead of ``∫ y' u'``, i.e. by ``O(y'²) = O
 The coefficients of a patch load decay like 1/k and the operator like k⁴ (like k² while
 ``2Hλ² > EIλ⁴``, k < L sqrt(2H/EI)/π ≈ 14 for Tacoma), so the deflection's series
 converges like k⁻⁵ (tail after n terms ~ n⁻⁴).  SI units throughout.
+
+:func:`melan_series` is Melan's own (nonlinear) deflection theory: the same with the cable
+tensions ``H + h±`` acting on the deflection, ``EI w'''' − Σ± (H + h±) u±'' + c₂ (h₊ + h₋) = p``
+(and the torsional twin), and, if ``stretch``, the second-order cable stretch in the
+compatibility, ``h± = kc (c₂ ∫ u± + ½ ∫ u±'²)``; for given ``h±`` each sine is a 2×2 system
+(``w_k``, ``θ_k``), and the two ``h±`` are found by Newton.
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from typing import Iterable
 import numpy as np
 
 __all__ = ["ClassicalBridge", "DeflectionSeries", "sine_integrals", "patch_coefficients", "solve_rank_one",
-           "deflection_series", "series_values", "deflection_summary", "uniform_load_exact"]
+           "deflection_series", "melan_series", "series_values", "deflection_summary", "uniform_load_exact"]
 
 
 @dataclass(frozen=True)
@@ -100,12 +106,7 @@ def deflection_series(bridge: ClassicalBridge, loads: Iterable[tuple[float, floa
     loads ``(p [N/m], x0 [m], x1 [m], e [m])`` (downward p, lateral position e)."""
     b = bridge
     lam = np.arange(1, n + 1) * math.pi / b.L
-    P = np.zeros(n)
-    Q = np.zeros(n)
-    for p, x0, x1, e in loads:
-        c = patch_coefficients(p, x0, x1, n, b.L)
-        P += c
-        Q += e * c
+    P, Q = _load_coefficients(loads, n, b.L)
     s = sine_integrals(n, b.L)
     beta = 2 * b.kc * b.c2**2
     w = solve_rank_one(0.5 * b.L * (b.EI * lam**4 + 2 * b.H * lam**2), s, beta, P)
@@ -113,6 +114,66 @@ def deflection_series(bridge: ClassicalBridge, loads: Iterable[tuple[float, floa
                         beta * b.ell**2, Q)
     iw, ith = float(s @ w), float(s @ th)  # ∫ w dx [m²], ∫ θ dx [m rad]
     return DeflectionSeries(w, th, b.kc * b.c2 * (iw + b.ell * ith), b.kc * b.c2 * (iw - b.ell * ith), b.L)
+
+
+def _load_coefficients(loads, n: int, L: float) -> tuple[np.ndarray, np.ndarray]:
+    """``P_k = ∫ p sin λ_k x`` [N] and ``Q_k = ∫ p e sin λ_k x`` [N m] of the patches ``(p, x0, x1, e)``."""
+    P, Q = np.zeros(n), np.zeros(n)
+    for p, x0, x1, e in loads:
+        c = patch_coefficients(p, x0, x1, n, L)
+        P += c
+        Q += e * c
+    return P, Q
+
+
+def _melan_coefficients(b: ClassicalBridge, P, Q, hp: float, hm: float):
+    """``w_k, θ_k`` for given tension increments ``h±`` [N]: per sine the 2×2 system
+    ``[EIλ⁴ + Sλ², ℓDλ²; ℓDλ², EJλ⁴ + (GK + ℓ²S)λ²] (w_k, θ_k) = (2/L)(P_k − c₂(h₊+h₋)s_k, Q_k − ℓc₂D s_k)``
+    with ``S = 2H + h₊ + h₋``, ``D = h₊ − h₋``."""
+    n = P.size
+    lam2 = (np.arange(1, n + 1) * math.pi / b.L) ** 2
+    s = sine_integrals(n, b.L)
+    S, D = 2 * b.H + hp + hm, hp - hm
+    a11 = b.EI * lam2**2 + S * lam2
+    a12 = b.ell * D * lam2
+    a22 = b.EJ * lam2**2 + (b.GK + b.ell**2 * S) * lam2
+    r1 = (2 / b.L) * (P - b.c2 * (hp + hm) * s)
+    r2 = (2 / b.L) * (Q - b.ell * b.c2 * D * s)
+    det = a11 * a22 - a12 * a12
+    return (a22 * r1 - a12 * r2) / det, (a11 * r2 - a12 * r1) / det
+
+
+def melan_series(bridge: ClassicalBridge, loads: Iterable[tuple[float, float, float, float]], n: int = 2000,
+                 stretch: bool = True, tol: float = 1e-12, max_iter: int = 50) -> DeflectionSeries:
+    """Melan's deflection theory (module docstring) with ``n`` sines: Newton on the residuals
+    ``r± = h± − kc (c₂ ∫u± + ½ ∫u±'²)`` [N] (the ``½∫u'²`` only if ``stretch``; Jacobian by
+    central differences), from the linear theory's ``h±``.  Raises ``RuntimeError`` if Newton
+    does not reach ``|r| ≤ tol (|h| + H)`` in ``max_iter`` iterations."""
+    b = bridge
+    P, Q = _load_coefficients(loads, n, b.L)
+    s = sine_integrals(n, b.L)
+    lam2 = (np.arange(1, n + 1) * math.pi / b.L) ** 2
+
+    def residual(h):
+        w, th = _melan_coefficients(b, P, Q, h[0], h[1])
+        out = np.empty(2)
+        for i, sign in enumerate((1.0, -1.0)):
+            u = w + sign * b.ell * th
+            second = 0.25 * b.L * (lam2 @ (u * u)) if stretch else 0.0  # ½∫u'² = ½ (L/2) Σ λ_k² u_k²
+            out[i] = h[i] - b.kc * (b.c2 * (s @ u) + second)
+        return out
+
+    lin = deflection_series(b, loads, n)
+    h = np.array([lin.h_plus, lin.h_minus])
+    for _ in range(max_iter):
+        r = residual(h)
+        if np.abs(r).max() <= tol * (np.abs(h).max() + b.H):
+            w, th = _melan_coefficients(b, P, Q, h[0], h[1])
+            return DeflectionSeries(w, th, float(h[0]), float(h[1]), b.L)
+        step = 1e-6 * (np.abs(h).max() + b.H)
+        J = np.column_stack([(residual(h + step * e) - residual(h - step * e)) / (2 * step) for e in np.eye(2)])
+        h = h - np.linalg.solve(J, r)
+    raise RuntimeError(f"Melan deflection theory: Newton did not converge in {max_iter} iterations (h = {h} N)")
 
 
 def series_values(coefficients: np.ndarray, x: np.ndarray, L: float, chunk: int = 1024) -> np.ndarray:
