@@ -26,8 +26,8 @@ Parts (results in ``<out>/<part>.json``; docs/loads.md quotes them):
 - ``threshold_frequency``: the driven threshold p_th at the forcing frequencies f₉·``--factors``
   (120 s), and the peak |w̄₉| of the run just above each threshold, figure
   ``threshold_frequency.png``;
-- ``threshold_horizon``: the driven threshold at f₉ with each of ``--horizons`` (default 240 s) as the
-  run's end and the criterion's horizon.
+- ``threshold_horizon``: the driven threshold at f₉·``--horizon-factors`` (default f₉) with each of
+  ``--horizons`` (default 240 s) as the run's end and the criterion's horizon.
 """
 
 from __future__ import annotations
@@ -98,14 +98,15 @@ CLASSICAL_KEYS = ("w_mid", "w_max", "x_w_max", "w_min", "x_w_min", "theta_maxabs
 
 
 def part_classical(out: Path) -> dict:
-    """The classical deflection theory (femmelan/studies/deflection.py: H constant, ξ = 1) beside
-    the FE's nonlinear and linearized static solutions (N = 128) for the loads of ``static``; the
-    series' convergence in the number of sines; figure ``classical.png``."""
+    """The classical deflection theory (femmelan/studies/deflection.py: H constant, ξ = 1) and
+    Melan's nonlinear one (H + h± on the deflection, with and without the second-order stretch)
+    beside the FE's nonlinear and linearized static solutions (N = 128) for the loads of
+    ``static``; the series' convergence in the number of sines; figure ``classical.png``."""
     from matplotlib.figure import Figure
 
     from femmelan.static import linearized, solve_static, static_summary
     from femmelan.studies.deflection import (ClassicalBridge, deflection_series, deflection_summary,
-                                             series_values)
+                                             melan_series, series_values)
 
     rows = []
     fig = Figure(figsize=(8, 8), layout="constrained", dpi=110)
@@ -125,21 +126,25 @@ def part_classical(out: Path) -> dict:
         sums = {n: deflection_summary(s) for n, s in series.items()}
         wall = time.perf_counter() - t0
         ref = sums[4000]
+        melan = {"with stretch": melan_series(cb, loads, 4000), "without": melan_series(cb, loads, 4000, stretch=False)}
+        melan_sums = {k: deflection_summary(m) for k, m in melan.items()}
         convergence = {n: max(abs(sm[k] - ref[k]) / max(abs(ref[k]), 1e-300)
                               for k in ("w_mid", "w_max", "w_min", "theta_maxabs") if abs(ref[k]) > 0)
                        for n, sm in sums.items() if n < 4000}
         x = np.linspace(0, cb.L, 1025)
         sp = res.model.space
         curves = {"nonlinear": sp.evaluate(res.U, "w", x), "FE linearized": sp.evaluate(U_lin, "w", x),
-                  "classical": series_values(series[4000].w, x, cb.L)}
+                  "classical": series_values(series[4000].w, x, cb.L),
+                  "Melan (H + h, stretch)": series_values(melan["with stretch"].w, x, cb.L)}
         at = {k: np.interp([cb.L / 16, cb.L / 8, cb.L / 4], x, v).tolist() for k, v in curves.items()}
         rows.append({"case": name, "overrides": sets, "terms": 4000, "series_wall_time_all_n": wall,
                      "series_convergence_max_rel": convergence,
                      "nonlinear": {k: res.summary[k] for k in CLASSICAL_KEYS},
                      "linear": {k: lin[k] for k in (*CLASSICAL_KEYS, "tension_increment_linear_plus",
                                                     "tension_increment_linear_minus")}, "classical": ref,
+                     "melan": melan_sums["with stretch"], "melan_without_stretch": melan_sums["without"],
                      "w_at_L16_L8_L4": at})
-        for (label, v), style in zip(curves.items(), ("-", "--", ":")):
+        for (label, v), style in zip(curves.items(), ("-", "--", ":", "-.")):
             ax.plot(x, v, style, lw=1.2, label=label)
         ax.set_title(name, fontsize=9)
         ax.set_ylabel("w [m] (down)")
@@ -150,7 +155,7 @@ def part_classical(out: Path) -> dict:
               f"{ref['tension_increment_minus']:.4g}; series {convergence}")
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("x [m]")
-    fig.suptitle("Tacoma, N = 128: FE nonlinear, FE linearized (H/ξ², rank two), classical (H, ξ = 1)",
+    fig.suptitle("Tacoma, N = 128: FE nonlinear, FE linearized (H/ξ², rank two); classical linear and Melan (ξ = 1)",
                  fontsize=10)
     fig.savefig(out / "classical.png")
     return {"elements": 128, "cases": rows}
@@ -305,7 +310,7 @@ def part_threshold(out: Path, workers: int, cache: str, lo: float, hi: float, n_
 
 #: forcing frequencies of ``threshold_frequency``, in units of f₉ = 0.6903 Hz: the backbone of mode 9
 #: bends up (hardening: +1.3 % at 1 m, +3 % at 1.5 m, +5.8 % at 2 m, ``backbone``), so mostly above f₉
-FREQUENCY_FACTORS = (0.98, 1.0, 1.01, 1.02, 1.03, 1.04, 1.05, 1.07)
+FREQUENCY_FACTORS = (0.96, 0.98, 1.0, 1.01, 1.02, 1.03, 1.04, 1.05, 1.07)
 F9 = 0.6903  # Hz, cases/driven9.toml
 
 
@@ -363,9 +368,14 @@ def _figure_threshold_frequency(rows, path, horizons=()):
     ok = [r for r in rows if r["threshold"]]
     ax.plot([r["factor"] for r in ok], [r["threshold"] / 1e3 for r in ok], "-", color="k", lw=1.2,
             label="threshold p_th (120 s)")
-    for i, h in enumerate(horizons):
+    colours = {}
+    for h in horizons:
         if h["threshold"]:
-            ax.plot(1.0, h["threshold"] / 1e3, "s", color=f"C{i + 2}", ms=6, label=f"p_th at f₉, {h['horizon']:.0f} s")
+            c = colours.setdefault(h["horizon"], f"C{len(colours) + 2}")
+            first = list(colours.values()).count(c) == 1 and not any(
+                g is not h and g["horizon"] == h["horizon"] for g in horizons[:horizons.index(h)])
+            ax.plot(h.get("factor", 1.0), h["threshold"] / 1e3, "s", color=c, ms=6,
+                    label=f"p_th, {h['horizon']:.0f} s" if first else None)
     ax.plot([], [], "o", color="C0", mfc="none", label="stable run (120 s)")
     ax.plot([], [], "x", color="C3", label="unstable run (120 s)")
     ax.set_xlabel("forcing frequency / f₉   (f₉ = 0.6903 Hz)")
@@ -388,17 +398,20 @@ def part_threshold_figure(out: Path) -> dict:
 
 
 def part_threshold_horizon(out: Path, workers: int, cache: str, lo: float, hi: float, n_scan: int,
-                           tol: float, horizons=(240.0,)) -> dict:
-    """The driven threshold at f₉ with each of ``horizons`` [s] as the run's end and the criterion's
-    horizon."""
+                           tol: float, horizons=(240.0,), factors=(1.0,)) -> dict:
+    """The driven threshold at the forcing frequencies f₉·``factors`` with each of ``horizons`` [s]
+    as the run's end and the criterion's horizon."""
     rows = []
-    for horizon in horizons:
-        data = _threshold(workers, cache, lo, hi, n_scan, tol,
-                          (f"time.t_end={horizon}", f"stability.horizon={horizon}"))
-        data["horizon"] = horizon
-        rows.append(data)
-        print(f"driven threshold at f9, horizon {horizon} s: p = {data['threshold']} N/m, "
-              f"bracket {data['bracket']}, {data['wall_time']:.0f} s")
+    for factor in factors:
+        for horizon in horizons:
+            sets = (f"time.t_end={horizon}", f"stability.horizon={horizon}")
+            if factor != 1.0:
+                sets = (f"load.0.frequency={F9 * factor!r}", *sets)
+            data = _threshold(workers, cache, lo, hi, n_scan, tol, sets)
+            data.update(horizon=horizon, factor=factor, frequency=F9 * factor)
+            rows.append(data)
+            print(f"driven threshold at {factor} f9, horizon {horizon} s: p = {data['threshold']} N/m, "
+                  f"bracket {data['bracket']}, {data['wall_time']:.0f} s")
     return {"f9": F9, "rows": rows}
 
 
@@ -485,6 +498,8 @@ def main() -> None:
     parser.add_argument("--factors", default=",".join(map(str, FREQUENCY_FACTORS)),
                         help="forcing frequencies of threshold_frequency, in units of f9")
     parser.add_argument("--horizons", default="240", help="horizons [s] of threshold_horizon")
+    parser.add_argument("--horizon-factors", default="1.0",
+                        help="forcing frequencies of threshold_horizon, in units of f9")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     out = Path(args.out)
@@ -504,7 +519,8 @@ def main() -> None:
                     tuple(float(v) for v in args.factors.split(","))),
                 "threshold_horizon": lambda: part_threshold_horizon(out, args.workers, args.cache, lo, hi,
                                                                     args.scan, args.tol,
-                    tuple(float(v) for v in args.horizons.split(","))),
+                    tuple(float(v) for v in args.horizons.split(",")),
+                    tuple(float(v) for v in args.horizon_factors.split(","))),
                 }[part]()
         data["part_wall_time"] = time.perf_counter() - t0
         if part != "threshold_figure":  # a figure from the other parts' files, no data of its own
