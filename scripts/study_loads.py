@@ -359,7 +359,7 @@ def _figure_threshold_frequency(rows, path, horizons=()):
     f₉ with the longer ``horizons`` (rows of ``threshold_horizon``)."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6.5, 4), layout="constrained", dpi=110)
+    fig = Figure(figsize=(8, 4), layout="constrained", dpi=110)
     ax = fig.subplots()
     for r in rows:
         for run in r["runs"]:
@@ -371,7 +371,7 @@ def _figure_threshold_frequency(rows, path, horizons=()):
     colours = {}
     for h in horizons:
         if h["threshold"]:
-            c = colours.setdefault(h["horizon"], f"C{len(colours) + 2}")
+            c = colours.setdefault(h["horizon"], ("C2", "C4", "C5", "C6")[len(colours) % 4])
             first = list(colours.values()).count(c) == 1 and not any(
                 g is not h and g["horizon"] == h["horizon"] for g in horizons[:horizons.index(h)])
             ax.plot(h.get("factor", 1.0), h["threshold"] / 1e3, "s", color=c, ms=6,
@@ -383,7 +383,7 @@ def _figure_threshold_frequency(rows, path, horizons=()):
     ax.set_title("mode 9 driven by p sin(9πx/L) sin(2πft), ζ = 0.5 %: torsional onset within the horizon",
                  fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.savefig(path)
 
 
