@@ -50,7 +50,7 @@ class DiscreteGradientStepper(loop.StagedStepper):
                          discrete_gradient=True, negative_dt=True)
 
     def stage_params(self) -> np.ndarray:
-        return loop._params(self.c_mass)
+        return loop.pack_params(self.c_mass)
 
 
 @register

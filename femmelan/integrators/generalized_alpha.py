@@ -78,4 +78,4 @@ class GeneralizedAlphaStepper(loop.StagedStepper):
         self.c = self.c_mass
 
     def stage_params(self) -> np.ndarray:
-        return loop._params(self.am, self.af, self.beta, self.gamma, self.c)
+        return loop.pack_params(self.am, self.af, self.beta, self.gamma, self.c)

@@ -32,7 +32,7 @@ from .forcing import DISCRETE_GRADIENT, GENERALIZED_ALPHA, NEWMARK
 from .newton import CONVERGED, STATUS_TEXT, NewtonStepper, settle_algebraic, solve_in
 
 __all__ = ["NEWMARK", "GENERALIZED_ALPHA", "DISCRETE_GRADIENT", "advance", "watch", "chunk_data", "NON_FINITE_STATE",
-           "STOPPED_UNSTABLE", "StagedStepper", "stage_params"]
+           "STOPPED_UNSTABLE", "StagedStepper", "stage_params", "pack_params"]
 
 #: status of a step whose Newton converged to a non-finite state
 NON_FINITE_STATE = 100
@@ -225,7 +225,8 @@ def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, f
     out[0], out[1], out[2], out[3], out[4] = n, CONVERGED, total, largest, largest if n == 0 else its_step
 
 
-def _params(*values: float) -> np.ndarray:
+def pack_params(*values: float) -> np.ndarray:
+    """A stage's parameter vector (:func:`predict`): ``values`` zero-padded to 6 numbers."""
     p = np.zeros(6)
     p[: len(values)] = values
     return p

@@ -96,4 +96,4 @@ class NewmarkStepper(loop.StagedStepper):
                          c_damping=scheme.gamma / (scheme.beta * dt) if ok else 0.0)
 
     def stage_params(self) -> np.ndarray:
-        return loop._params(self.scheme.beta, self.scheme.gamma, self.c_mass)
+        return loop.pack_params(self.scheme.beta, self.scheme.gamma, self.c_mass)

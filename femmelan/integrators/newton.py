@@ -221,22 +221,6 @@ class NewtonStepper:
                                    weights=None if C is None else self.c_damping * C.weights)
         self._rhs = np.zeros(model.space.n_dofs)
 
-    def settle_algebraic(self, state, U1: np.ndarray, V1: np.ndarray, A1: np.ndarray) -> None:
-        """On massless DOFs (the cables of the elastic-hanger model) replace ``V₁``, ``A₁`` by
-        backward differences of the displacements, in place.
-
-        Their rows are algebraic (the cable equilibrium, solved by Newton with ``U₁``), so
-        the schemes' velocity and acceleration recurrences have no meaning there; left
-        alone they carry an undamped period-2 oscillation, which every slackening hanger
-        kicks and which spoils the next first guess.  With ``D = (U₁ − U₀)/dt`` and the
-        previous ``D₀ = V₀ − ½ dt A₀``: ``A₁ = (D − D₀)/dt``, ``V₁ = D + ½ dt A₁`` (second-order
-        velocity), so that the schemes' first guess ``U₁ + dt V₁ + ½ dt² A₁`` is the
-        quadratic extrapolation ``3U₁ − 3U₀ + U₋₁``.  The values serve that guess and the
-        output; they enter no equation and no energy (zero mass)."""
-        algebraic = self.newton._algebraic
-        if algebraic.size:
-            settle_algebraic(algebraic, self.dt, state.U, state.V, state.A, U1, V1, A1)
-
     @property
     def history(self):
         return self.newton.history
@@ -310,10 +294,16 @@ def solve_in(U0, U, rhs, ws):
 
 @nb.njit(cache=True)
 def settle_algebraic(algebraic, dt, U0, V0, A0, U, V, A):
-    """On the algebraic (massless) DOFs, ``V``, ``A`` in place as backward differences of the
-    displacements: ``D = (U − U₀)/dt``, ``A = (D − (V₀ − ½ dt A₀))/dt``, ``V = D + ½ dt A``
-    (see :meth:`NewtonStepper.settle_algebraic`); the Python steps and the compiled loop
-    share it (the same arithmetic)."""
+    """On the algebraic (massless) DOFs (the cables of the elastic-hanger model), ``V``, ``A``
+    in place as backward differences of the displacements: ``D = (U − U₀)/dt``,
+    ``A = (D − (V₀ − ½ dt A₀))/dt``, ``V = D + ½ dt A`` (second-order velocity).
+
+    Their rows are algebraic (the cable equilibrium, solved by Newton with ``U``), so the
+    schemes' velocity and acceleration recurrences have no meaning there; left alone they
+    carry an undamped period-2 oscillation, which every slackening hanger kicks and which
+    spoils the next first guess.  With these values the first guess ``U + dt V + ½ dt² A``
+    is the quadratic extrapolation ``3U − 3U₀ + U₋₁``.  They serve that guess and the
+    output; they enter no equation and no energy (zero mass)."""
     for i in algebraic:
         d = (U[i] - U0[i]) / dt
         A[i] = (d - (V0[i] - 0.5 * dt * A0[i])) / dt
