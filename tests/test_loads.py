@@ -222,3 +222,34 @@ def test_a_driven_damped_run_end_to_end(tmp_path, capsys):
     assert main(["info", str(whole), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert [ld["p"] for ld in info["load"]] == [20000.0, 5000.0] and info["damping"]["alpha"] == 0.05
+
+
+def test_the_torque_reuses_the_cables_values_only_where_they_are_its_own():
+    """On elements a patch covers whole, the Newton assembly takes cos θ, sin θ from the
+    cables' pass at the same state: the force and band equal those evaluated at the load's
+    own points to round-off, on a non-uniform mesh with patch edges inside elements; a
+    stale cable pass changes the result (the values are really taken from there)."""
+    from femmelan.model import assembly, loads as loads_module
+
+    rng = np.random.default_rng(7)
+    model = loaded_model([LineLoad(p=3e4, x0=50.0, x1=700.0, e=5.0), LineLoad(p=1e4, e=-3.0, shape="mode", mode=3)],
+                         random_mesh(L, 10, rng))
+    model.set_time(0.0)
+    U = random_U(model.space, rng, 1.2)
+    data, qp = model.slot("loads"), model.slot("cables")[5]
+    n, kd1 = U.size, model.stiffness_band.shape[1]
+
+    def terms(reuse):
+        res, band = np.zeros(n), np.zeros((n, kd1))
+        loads_module.add_load_terms(U, data, res, band, True, qp, reuse)
+        return res, band
+
+    assembly.add_nonlinear(U, model.slots, np.zeros(n), np.zeros((n, kd1)), np.zeros((2, n)), np.zeros(2), False)
+    (r0, b0), (r1, b1) = terms(False), terms(True)
+    np.testing.assert_allclose(r1, r0, rtol=0, atol=1e-12 * np.abs(r0).max())
+    np.testing.assert_allclose(b1, b0, rtol=0, atol=1e-12 * np.abs(b0).max())
+    whole = data[7][: data[9][1], 1] >= 0
+    assert whole.any() and not whole.all()  # both kinds of points are there
+    qp[:] = 0.0  # a stale pass
+    r2, _ = terms(True)
+    assert np.abs(r2 - r0).max() > 1e-3 * np.abs(r0).max()
