@@ -18,9 +18,10 @@ energy ``D`` and the external work ``W`` (:func:`add_flow`) with the scheme's qu
 
 * **trapezoid** (Newmark, generalized-α): ``ΔD = ½ ΔUᵀ C (V₀ + V₁)``,
   ``ΔW = ½ ΔUᵀ (f_L(U₀, t₀) + f_L(U₁, t₁))``; the start values ``C V₀``, ``f_L(U₀, t₀)``
-  are carried from step to step (:func:`prime` sets them at a chunk's start, and again
-  where a step's start time ``k·dt`` differs in rounding from the last one's end ``t + dt``:
-  the per-step path, which primes every step, gives the same numbers bit for bit);
+  are carried from step to step (:func:`prime` sets them at a chunk's start, and the
+  loads' again where a step's start time ``k·dt`` differs in rounding from the last one's
+  end ``t + dt``; the per-step path carries them the same way when it is handed the state
+  it returned, and so gives the same numbers bit for bit);
 * **midpoint** (the discrete gradient and its compositions): ``ΔD = ΔUᵀ C ΔU / dt`` and
   ``ΔW = Π_L(U₀; t_m) − Π_L(U₁; t_m)``, exactly the damping and load terms of the step's
   equation, so that ``E₁ − E₀ + ΔD − ΔW`` is the Newton residual's share only: the balance
@@ -28,9 +29,8 @@ energy ``D`` and the external work ``W`` (:func:`add_flow`) with the scheme's qu
   that the trapezoid closes the balance of a linear problem exactly, and of a nonlinear
   one to the scheme's order (its energy error).
 
-The data of one model is the tuple
-of :func:`forcing_data`; a model without damping or live loads has empty arrays there and
-the stages skip every part of it.
+The data of one model is the tuple of :func:`forcing_data`; a model without damping or
+live loads has empty arrays there and the stages skip every part of it.
 """
 
 from __future__ import annotations
