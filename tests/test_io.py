@@ -81,7 +81,7 @@ def test_fields_are_the_nodal_dofs_of_the_state(h5, name):
     vector, dof = FIELD_SOURCE[name]
     ds = h5[f"fields/{name}"]
     assert ds.shape == (ROWS, N_EL + 1) and ds.maxshape == (None, N_EL + 1)
-    assert ds.chunks == (1, N_EL + 1) and ds.compression == "gzip" and ds.shuffle
+    assert ds.chunks[1:] == (N_EL + 1,) and ds.chunks[0] >= 1 and ds.fletcher32
     assert ds.attrs["units"] == FIELD_UNITS[name]
     np.testing.assert_array_equal(ds[:], nodal(h5[f"state/{vector}"][:], dof))
 

@@ -19,27 +19,33 @@ from .layout import CABLE_FIELDS, CHECKPOINT_UNITS, FIELDS
 
 __all__ = ["Series", "series_of", "append_rows"]
 
-_COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
+#: bytes per chunk of a per-row dataset (whole rows; a row larger than this is one chunk).  No
+#: compression: the float64 states, fields and ribbons gained 2–6 % from gzip (level 4 with
+#: shuffle) in one-row chunks, and compressing them cost 70 % of a run's output time at
+#: N = 64 (a 120 s run: 0.73 s of flushes against 2.1 s for the run without output)
+CHUNK_BYTES = 16384
 
 
 @dataclass(frozen=True)
 class Series:
-    """One per-row dataset: its path, the shape of one row, dtype, units and value getter."""
+    """One per-row dataset: its path, the shape of one row, dtype, units and value getter;
+    chunks of whole rows, about :data:`CHUNK_BYTES`, or one row each (``row_chunks``: the
+    state a restart reads, so that its checksum covers that row alone), with Fletcher-32
+    checksums."""
 
     path: str
     shape: tuple[int, ...]
     dtype: Any
     units: str
     value: Callable[[Row], Any]
-    compress: bool = False
+    row_chunks: bool = False
     attrs: tuple[tuple[str, Any], ...] = ()
 
     def create(self, f: h5py.File) -> h5py.Dataset:
         row_bytes = np.dtype(self.dtype).itemsize * math.prod(self.shape)
-        chunk_rows = 1 if self.compress else max(1, min(1024, 16384 // row_bytes))
+        chunk_rows = 1 if self.row_chunks else max(1, min(1024, CHUNK_BYTES // row_bytes))
         ds = f.create_dataset(self.path, shape=(0, *self.shape), maxshape=(None, *self.shape), dtype=self.dtype,
-                              chunks=(chunk_rows, *self.shape), fletcher32=True,
-                              **(_COMPRESSION if self.compress else {}))
+                              chunks=(chunk_rows, *self.shape), fletcher32=True)
         ds.attrs["units"] = self.units
         ds.attrs.update(dict(self.attrs))
         return ds
@@ -139,12 +145,12 @@ def series_of(run: RunInfo, fields: bool, xdmf: bool,
     series += [Series(f"/energy/{term}", (), f64, "J", lambda r, term=term: r.energy[term])
                for term in (*_energy_terms(run.model), "total", *FLOW_TERMS)]
     if fields:
-        series += [Series(f"/fields/{name}", (n,), f64, units, lambda r, name=name: values.field(r, name), True)
+        series += [Series(f"/fields/{name}", (n,), f64, units, lambda r, name=name: values.field(r, name))
                    for name, (_, _, units) in values.fields.items()]
     if xdmf:
-        series.append(Series(_xdmf.POINTS, (2 * n, 3), f64, "m", lambda r: values.ribbon(r)[_xdmf.POINTS], True))
+        series.append(Series(_xdmf.POINTS, (2 * n, 3), f64, "m", lambda r: values.ribbon(r)[_xdmf.POINTS]))
         units = {"w": "m", "theta": "rad", "deflection": "m"}
-        series += [Series(path, (2 * n,), f64, units[name], lambda r, path=path: values.ribbon(r)[path], True)
+        series += [Series(path, (2 * n,), f64, units[name], lambda r, path=path: values.ribbon(r)[path])
                    for name, path in _xdmf.ATTRIBUTES.items()]
     for source in row_data:
         series += [Series(path, shape, dtype, units, lambda r, path=path, source=source: source.row_values()[path])
