@@ -69,6 +69,19 @@ def load(args):
         raise UsageError(str(err)) from None
 
 
+def load_with_solver(args):
+    """:func:`load` with ``--solver`` applied (``args.solver``: None keeps the case's)."""
+    from ..case import CaseError
+
+    case = load(args)
+    if args.solver is not None and args.solver != case.solver.kind:
+        try:
+            case = case.with_values(solver={"kind": args.solver})
+        except CaseError as err:
+            raise UsageError(f"--solver {args.solver}: {err}") from None
+    return case
+
+
 def result_file(path):
     """The :class:`~femmelan.io.ResultFile` at ``path``; one that cannot be read is a :class:`UsageError`."""
     from ..io import ResultFileError, open_result

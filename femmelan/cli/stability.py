@@ -12,7 +12,7 @@ import math
 import sys
 
 from .common import (EXIT_FAILED, EXIT_OK, UsageError, case_arguments, figure_path, json_argument, load,
-                     print_json)
+                     load_with_solver, print_json)
 
 __all__ = ["add_parsers", "cmd_growth", "cmd_floquet", "parse_amplitudes"]
 
@@ -129,12 +129,7 @@ def cmd_floquet(args) -> int:
     from ..case import CaseError
     from ..stability.chart import floquet_chart, stability_chart
 
-    case = load(args)
-    if args.solver is not None and args.solver != case.solver.kind:
-        try:
-            case = case.with_values(solver={"kind": args.solver})
-        except CaseError as err:
-            raise UsageError(f"--solver {args.solver}: {err}") from None
+    case = load_with_solver(args)
     try:
         lo, hi = parse_amplitudes(args.amplitude_range)
     except ValueError as err:

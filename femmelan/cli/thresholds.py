@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from .common import (EXIT_OK, UsageError, case_arguments, check_execution, command, executor, executor_arguments,
-                     figure_path, json_argument, load, print_json, run_cache, save_figure)
+                     figure_path, json_argument, load, load_with_solver, print_json, run_cache, save_figure)
 
 __all__ = ["add_parsers", "cmd_threshold", "cmd_stability_map", "cmd_sweep", "parse_range", "parse_modes"]
 
@@ -94,14 +94,7 @@ def parse_modes(text: str) -> list[int]:
 
 def _search_setup(args):
     """The case (with --solver) and the search parameters, all checked before any run."""
-    from ..case import CaseError
-
-    case = load(args)
-    if args.solver is not None and args.solver != case.solver.kind:
-        try:
-            case = case.with_values(solver={"kind": args.solver})
-        except CaseError as err:
-            raise UsageError(f"--solver {args.solver}: {err}") from None
+    case = load_with_solver(args)
     try:
         lo, hi = parse_range(args.amplitude_range)
     except ValueError as err:
