@@ -62,10 +62,11 @@ def supported(model) -> bool:
 
 def forcing_data(model) -> tuple:
     """``(C band, C rows, C weights, load table, scale, moving, loads slot data, amplitudes,
-    w vector, dead load, work rows (6, n), flow (3,), the cables' quadrature-point values, whether
+    w vector, dead load, work rows (6, n), flow (4,), the cables' quadrature-point values, whether
     they are active)`` of ``model``; ``flow`` holds ``(D, W)`` [J], accumulated in place by
-    :func:`add_flow`, and the time [s] of the trapezoid's start values ``f_L(U₀, t₀)`` in the
-    work rows.  The cables' values (``cos θ`` per quadrature point, :mod:`~femmelan.model.kernels`)
+    :func:`add_flow`, the time [s] of the trapezoid's start values ``f_L(U₀, t₀)`` in the
+    work rows and the time the stages last set the loads to (NaN: unknown; every entry from
+    Python resets it, since Python may set other times in between).  The cables' values (``cos θ`` per quadrature point, :mod:`~femmelan.model.kernels`)
     are those of Newton's last iterate after a stage: Newmark's end-of-step torque reads them."""
     n = model.space.n_dofs
     C = model.damping_operator
@@ -80,7 +81,7 @@ def forcing_data(model) -> tuple:
         loads = (np.zeros((0, len(TABLE_COLUMNS))), 1.0, np.zeros(0, dtype=np.bool_), model.slot("loads"),
                  np.zeros(0), np.zeros(n))
     cables = model.slot("cables")
-    return (*damping, *loads, np.ascontiguousarray(model.dead_load), np.zeros((6, n)), np.array([0.0, 0.0, np.nan]),
+    return (*damping, *loads, np.ascontiguousarray(model.dead_load), np.zeros((6, n)), np.array([0.0, 0.0, np.nan, np.nan]),
             cables[5], bool(cables[1] != 0.0 or cables[3] != 0.0))
 
 
@@ -91,6 +92,15 @@ def forget_time(model) -> None:
         term.forget_time(model)
 
 
+@nb.njit(cache=True, inline="always")
+def _set_time(fc, t):
+    """The loads at time ``t`` (:func:`set_loads_time`), unless the stages set them to ``t`` last."""
+    flow = fc[11]
+    if not flow[3] == t:
+        set_loads_time(t, fc[3], fc[4], fc[5], fc[6], fc[7], fc[8])
+        flow[3] = t
+
+
 @nb.njit(cache=True)
 def external_at(fc, t):
     """``f(t) = f_dead + f_w(t)`` [N] (sets the loads' time: their slot rows follow); the dead
@@ -99,7 +109,7 @@ def external_at(fc, t):
     if table.shape[0] == 0:
         return dead
     vec = fc[8]
-    set_loads_time(t, table, fc[4], fc[5], fc[6], fc[7], vec)
+    _set_time(fc, t)
     ext = work[_EXT]
     for i in range(ext.size):
         ext[i] = dead[i] + vec[i]
@@ -111,7 +121,7 @@ def _live_force(fc, U, t, out, reuse):
     """``out = f_L(U, t) = f_w(t) + ∫ p e cos θ N_θ`` (sets the loads' time); with ``reuse``
     the cables' ``cos θ`` at ``U`` on whole elements (Newton's last iterate is ``U``)."""
     data, vec = fc[6], fc[8]
-    set_loads_time(t, fc[3], fc[4], fc[5], data, fc[7], vec)
+    _set_time(fc, t)
     for i in range(out.size):
         out[i] = vec[i]
     add_torque(U, data, out, fc[12], reuse and fc[13])
@@ -121,7 +131,7 @@ def _live_force(fc, U, t, out, reuse):
 def _live_potential(fc, U, t):
     """``Π_L(U, t) = −f_w(t)·U − ∫ p e sin θ`` [J] (sets the loads' time)."""
     data, vec = fc[6], fc[8]
-    set_loads_time(t, fc[3], fc[4], fc[5], data, fc[7], vec)
+    _set_time(fc, t)
     return -dot(vec, U) + torque_potential(U, data)
 
 

@@ -178,7 +178,7 @@ def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, f
     U1, V1, A1 = scratch[3], scratch[4], scratch[5]
     U_pred, rhs = scratch[6], scratch[7]
     flow = fc[11]
-    flow[2] = np.nan
+    flow[2] = flow[3] = np.nan  # Python may have set other times since
     forcing.prime(kind, fc, U, V, step0 * dt, True)
     total = 0
     largest = 0
@@ -259,7 +259,7 @@ class StagedStepper(NewtonStepper):
         # the trapezoid's start values are carried from the last step when it returned this
         # state (as in the loop, so that both paths give the same numbers)
         carried = getattr(self, "_last", None) is not None and self._last[0] is state.U and self._last[1] is state.V
-        fc[11][0], fc[11][1] = state.dissipated, state.work
+        fc[11][0], fc[11][1], fc[11][3] = state.dissipated, state.work, np.nan
         if not carried:
             fc[11][2] = np.nan
         forcing.prime(self.kind, fc, U0, V0, state.t, not carried)
