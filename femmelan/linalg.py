@@ -13,15 +13,16 @@ Sherman–Morrison–Woodbury identity
 
 from __future__ import annotations
 
-import math
-
 import llvmlite.binding as llvm
 import numba as nb
 import numpy as np
 from numba import types
 from numba.extending import get_cython_function_address
 
-__all__ = ["BandedLowRank", "LinAlgFailure", "factor_solve_lowrank", "LinearWorkspace", "band_matvec_add"]
+from .banded import band_cholesky, band_cholesky_solve, band_matvec_add
+
+__all__ = ["BandedLowRank", "LinAlgFailure", "factor_solve_lowrank", "LinearWorkspace", "band_matvec_add",
+           "band_cholesky", "band_cholesky_solve"]
 
 def _lapack(name: str, n_args: int):
     """LAPACK routine ``name`` from scipy's cython_lapack as a numba external function
@@ -61,147 +62,6 @@ class LinearWorkspace:
 
 
 @nb.njit(cache=True)
-def band_cholesky(c, u):
-    """In-place banded Cholesky ``B = Uᵀ U`` in the upper band storage of ``c``.
-
-    Right-looking: each pivot scales its row of ``U`` (kept in the scratch ``u``, length
-    kd + 1) and updates the kd × kd trailing triangle, whose entries are independent (no
-    dependency chain, unlike the dot-product form).  The diagonal of ``c`` ends up
-    holding ``1 / U[j, j]``.  Returns True on success, False if a pivot is not positive
-    (``c`` is then garbage).
-
-    Written out instead of LAPACK's ``dpbtrf``: for half-bandwidth 7 LAPACK runs its
-    unblocked BLAS-2 path, one BLAS call per column, and the whole factor-and-solve took
-    0.44 µs per element against 0.2 µs here (scripts/bench.py); tests check the result
-    against a dense solve and scipy's ``cholesky_banded``.
-    """
-    n, kd1 = c.shape
-    kd = kd1 - 1
-    flat = c.ravel()
-    for j in range(n):
-        d = c[j, kd]
-        if not d > 0.0:
-            return False
-        inv = 1.0 / math.sqrt(d)
-        c[j, kd] = inv
-        width = min(kd, n - 1 - j)
-        for l in range(1, width + 1):  # row j of U: U[j, j+l] = B[j, j+l] / U[j, j]
-            v = c[j + l, kd - l] * inv
-            c[j + l, kd - l] = v
-            u[l] = v
-        for l2 in range(1, width + 1):  # B[j+l1, j+l2] -= U[j, j+l1] U[j, j+l2], l1 <= l2
-            u2 = u[l2]
-            row = (j + l2) * kd1 + kd - l2  # flat index of c[j + l2, kd - l2], then + l1
-            for l1 in range(1, l2 + 1):
-                flat[row + l1] -= u[l1] * u2
-    return True
-
-
-@nb.njit(cache=True)
-def band_cholesky_solve(c, R):
-    """Solve ``Uᵀ U X = R`` in place for the columns of ``R`` (n × m), ``c`` from :func:`band_cholesky`.
-
-    Three right-hand sides (the Newton residual and the two cable gradients) take an
-    unrolled path with independent accumulators, 2.5× faster than the generic loop.
-    """
-    n, kd1 = c.shape
-    kd = kd1 - 1
-    if R.shape[1] == 3:
-        for j in range(n):  # Uᵀ Y = R
-            inv = c[j, kd]
-            y0 = R[j, 0] * inv
-            y1 = R[j, 1] * inv
-            y2 = R[j, 2] * inv
-            R[j, 0] = y0
-            R[j, 1] = y1
-            R[j, 2] = y2
-            for l in range(1, min(kd, n - 1 - j) + 1):
-                u = c[j + l, kd - l]
-                R[j + l, 0] -= u * y0
-                R[j + l, 1] -= u * y1
-                R[j + l, 2] -= u * y2
-        for i in range(n - 1, -1, -1):  # U X = Y
-            a0 = R[i, 0]
-            a1 = R[i, 1]
-            a2 = R[i, 2]
-            for l in range(1, min(kd, n - 1 - i) + 1):
-                u = c[i + l, kd - l]
-                a0 -= u * R[i + l, 0]
-                a1 -= u * R[i + l, 1]
-                a2 -= u * R[i + l, 2]
-            inv = c[i, kd]
-            R[i, 0] = a0 * inv
-            R[i, 1] = a1 * inv
-            R[i, 2] = a2 * inv
-        return
-    if R.shape[1] == 5:  # two more low-rank rows (Rayleigh damping's rest-tangent part)
-        _cholesky_solve5(c, R)
-        return
-    m = R.shape[1]
-    for j in range(n):
-        inv = c[j, kd]
-        for k in range(m):
-            R[j, k] *= inv
-        for l in range(1, min(kd, n - 1 - j) + 1):
-            u = c[j + l, kd - l]
-            for k in range(m):
-                R[j + l, k] -= u * R[j, k]
-    for i in range(n - 1, -1, -1):
-        for l in range(1, min(kd, n - 1 - i) + 1):
-            u = c[i + l, kd - l]
-            for k in range(m):
-                R[i, k] -= u * R[i + l, k]
-        inv = c[i, kd]
-        for k in range(m):
-            R[i, k] *= inv
-
-
-@nb.njit(cache=True)
-def _cholesky_solve5(c, R):
-    """:func:`band_cholesky_solve` unrolled for five right-hand sides."""
-    n, kd1 = c.shape
-    kd = kd1 - 1
-    for j in range(n):  # Uᵀ Y = R
-        inv = c[j, kd]
-        y0 = R[j, 0] * inv
-        y1 = R[j, 1] * inv
-        y2 = R[j, 2] * inv
-        y3 = R[j, 3] * inv
-        y4 = R[j, 4] * inv
-        R[j, 0] = y0
-        R[j, 1] = y1
-        R[j, 2] = y2
-        R[j, 3] = y3
-        R[j, 4] = y4
-        for l in range(1, min(kd, n - 1 - j) + 1):
-            u = c[j + l, kd - l]
-            R[j + l, 0] -= u * y0
-            R[j + l, 1] -= u * y1
-            R[j + l, 2] -= u * y2
-            R[j + l, 3] -= u * y3
-            R[j + l, 4] -= u * y4
-    for i in range(n - 1, -1, -1):  # U X = Y
-        a0 = R[i, 0]
-        a1 = R[i, 1]
-        a2 = R[i, 2]
-        a3 = R[i, 3]
-        a4 = R[i, 4]
-        for l in range(1, min(kd, n - 1 - i) + 1):
-            u = c[i + l, kd - l]
-            a0 -= u * R[i + l, 0]
-            a1 -= u * R[i + l, 1]
-            a2 -= u * R[i + l, 2]
-            a3 -= u * R[i + l, 3]
-            a4 -= u * R[i + l, 4]
-        inv = c[i, kd]
-        R[i, 0] = a0 * inv
-        R[i, 1] = a1 * inv
-        R[i, 2] = a2 * inv
-        R[i, 3] = a3 * inv
-        R[i, 4] = a4 * inv
-
-
-@nb.njit(cache=True)
 def _band_solve(band, chol, lu, ipiv, rhs, rhs_t, ints, chars, pivot_row):
     """Solve ``B X = rhs`` (n × m) in place; returns OK, NOT_POSITIVE_DEFINITE (solved by LU) or SINGULAR."""
     n, kd1 = band.shape
@@ -238,19 +98,6 @@ def _band_solve(band, chol, lu, ipiv, rhs, rhs_t, ints, chars, pivot_row):
         for k in range(n_rhs):
             rhs[j, k] = rhs_t[k, j]
     return NOT_POSITIVE_DEFINITE
-
-
-@nb.njit(cache=True)
-def band_matvec_add(band, x, y):
-    """``y += A x`` for the symmetric band ``A`` (upper storage, see fem.space)."""
-    n, kd1 = band.shape
-    kd = kd1 - 1
-    for j in range(n):
-        y[j] += band[j, kd] * x[j]
-        for d in range(1, min(kd, j) + 1):
-            a = band[j, kd - d]
-            y[j - d] += a * x[j]
-            y[j] += a * x[j - d]
 
 
 @nb.njit(cache=True, inline="always")

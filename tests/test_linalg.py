@@ -66,3 +66,29 @@ def test_woodbury_with_four_weighted_vectors():
     r = rng.standard_normal(n)
     np.testing.assert_allclose(op.solve(r), np.linalg.solve(dense, r), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(op.matvec(r), dense @ r, rtol=1e-12, atol=1e-12 * np.abs(dense @ r).max())
+
+
+@pytest.mark.parametrize("kd", [7, 13])
+@pytest.mark.parametrize("columns", [1, 3, 5, 6])
+def test_fixed_bandwidth_kernels_are_the_generic_ones(kd, columns):
+    """The kernels compiled for the models' half-bandwidths (7, 13) give the generic kernel's
+    bits (same operations, same order) and solve the system (dense solve), also on
+    matrices shorter than the band."""
+    from femmelan.banded import _factor_any, _solve_any, band_cholesky, band_cholesky_solve
+
+    rng = np.random.default_rng(kd + columns)
+    for n in (5 * kd, kd - 2):
+        band = random_band(n, kd, rng, 40.0)
+        c, c_any = band.copy(), band.copy()
+        assert band_cholesky(c, np.zeros(kd + 1)) and _factor_any(c_any, np.zeros(kd + 1))
+        assert np.array_equal(c, c_any)
+        R = rng.standard_normal((n, columns))
+        X, X_any = R.copy(), R.copy()
+        band_cholesky_solve(c, X)
+        _solve_any(c_any, X_any)
+        assert np.array_equal(X, X_any)
+        dense = np.zeros((n, n))
+        for j in range(n):
+            for i in range(max(0, j - kd), j + 1):
+                dense[i, j] = dense[j, i] = band[j, kd + i - j]
+        np.testing.assert_allclose(dense @ X, R, rtol=0, atol=1e-11 * np.abs(R).max())

@@ -141,22 +141,21 @@ def subtract_known_damping(kind, p, dt, fc, U0, V0, A0, U_pred, rhs):
     that does not depend on the Newton unknown (``c_v = p[5]`` multiplies the rest, which is
     in the Newton matrix).  Newmark ``v_known = V₀ + dt (1 − γ) A₀ − c_v Ũ``; generalized-α
     ``V₀ + (1 − α_f) dt (1 − γ) A₀ − c_v (α_f U₀ + (1 − α_f) Ũ)``; discrete gradient
-    ``−U₀/dt`` (``C V̄ = C (U₁ − U₀)/dt``)."""
+    ``−U₀/dt`` (``C V̄ = C (U₁ − U₀)/dt``), added as ``C (−v_known)``."""
     band, rows, weights, work = fc[0], fc[1], fc[2], fc[10]
     if band.shape[0] == 0:
         return
     c_v, buf = p[5], work[_SCRATCH]
     if kind == NEWMARK:
-        add_damping_combination(band, rows, weights, 1.0, V0, dt * (1.0 - p[1]), A0, -c_v, U_pred, buf, rhs, -1.0)
+        add_damping_combination(band, rows, weights, -1.0, V0, -dt * (1.0 - p[1]), A0, c_v, U_pred, buf, rhs)
     elif kind == GENERALIZED_ALPHA:
         af = p[1]
         x3 = work[_C1]  # scratch: C V at the end is computed after Newton
         for i in range(x3.size):
             x3[i] = af * U0[i] + (1 - af) * U_pred[i]
-        add_damping_combination(band, rows, weights, 1.0, V0, (1 - af) * dt * (1.0 - p[3]), A0, -c_v, x3, buf, rhs,
-                                -1.0)
+        add_damping_combination(band, rows, weights, -1.0, V0, -(1 - af) * dt * (1.0 - p[3]), A0, c_v, x3, buf, rhs)
     else:
-        add_damping_combination(band, rows, weights, -c_v, U0, 0.0, U0, 0.0, U0, buf, rhs, -1.0)
+        add_damping_combination(band, rows, weights, c_v, U0, 0.0, U0, 0.0, U0, buf, rhs)
 
 
 @nb.njit(cache=True)
@@ -169,7 +168,7 @@ def prime(kind, fc, U, V, t, damping):
     band, rows, weights, table, work, flow = fc[0], fc[1], fc[2], fc[3], fc[10], fc[11]
     if damping and band.shape[0]:
         work[_C0][:] = 0.0
-        add_damping_force(band, rows, weights, V, work[_C0], 1.0)
+        add_damping_force(band, rows, weights, V, work[_C0])
     if table.shape[0] and not flow[2] == t:
         _live_force(fc, U, t, work[_F0], False)
         flow[2] = t
@@ -198,7 +197,7 @@ def add_flow(kind, fc, t0, dt, U0, U1, V1):
             for i in range(U0.size):
                 dU[i] = U1[i] - U0[i]
             out[:] = 0.0
-            add_damping_force(band, rows, weights, dU, out, 1.0)
+            add_damping_force(band, rows, weights, dU, out)
             flow[0] += dot(dU, out) / dt
         if loaded:
             t_mid = t0 + 0.5 * dt
@@ -207,7 +206,7 @@ def add_flow(kind, fc, t0, dt, U0, U1, V1):
     if damped:
         c0, c1 = work[_C0], work[_C1]
         c1[:] = 0.0
-        add_damping_force(band, rows, weights, V1, c1, 1.0)
+        add_damping_force(band, rows, weights, V1, c1)
         flow[0] += _half_dot_sum(U0, U1, c0, c1)
         c0[:] = c1
     if loaded:

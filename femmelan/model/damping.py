@@ -22,34 +22,23 @@ __all__ = ["DampingOperator", "damping_operator", "add_damping_force", "add_damp
 
 
 @nb.njit(cache=True)
-def add_damping_force(band, rows, weights, v, out, scale):
-    """``out += scale · C v`` with ``C = band + Σᵢ weightsᵢ rowsᵢ rowsᵢᵀ`` (allocation-free)."""
-    if scale == 0.0:
-        return
-    n = v.size
-    kd = band.shape[1] - 1
-    for j in range(n):
-        vj = scale * v[j]
-        acc = band[j, kd] * vj
-        for d in range(1, min(kd, j) + 1):
-            a = band[j, kd - d]
-            out[j - d] += a * vj
-            acc += a * scale * v[j - d]
-        out[j] += acc
+def add_damping_force(band, rows, weights, v, out):
+    """``out += C v`` with ``C = band + Σᵢ weightsᵢ rowsᵢ rowsᵢᵀ`` (allocation-free)."""
+    band_matvec_add(band, v, out)
     for i in range(rows.shape[0]):
-        c = scale * weights[i] * dot(rows[i], v)
+        c = weights[i] * dot(rows[i], v)
         if c != 0.0:
-            for j in range(n):
+            for j in range(v.size):
                 out[j] += c * rows[i, j]
 
 
 @nb.njit(cache=True)
-def add_damping_combination(band, rows, weights, a1, x1, a2, x2, a3, x3, buffer, out, scale):
-    """``out += scale · C v`` for ``v = a1 x1 + a2 x2 + a3 x3`` (``buffer`` receives v): the
-    known part of a scheme's damping force in one call, without temporaries."""
+def add_damping_combination(band, rows, weights, a1, x1, a2, x2, a3, x3, buffer, out):
+    """``out += C v`` for ``v = a1 x1 + a2 x2 + a3 x3`` (``buffer`` receives v): the known part
+    of a scheme's damping force in one call, without temporaries."""
     for i in range(buffer.size):
         buffer[i] = a1 * x1[i] + a2 * x2[i] + a3 * x3[i]
-    add_damping_force(band, rows, weights, buffer, out, scale)
+    add_damping_force(band, rows, weights, buffer, out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,9 +51,9 @@ class DampingOperator:
     rows: np.ndarray
     weights: np.ndarray
 
-    def add_force(self, v: np.ndarray, out: np.ndarray, scale: float = 1.0) -> None:
-        """``out += scale · C v`` in place."""
-        add_damping_force(self.band, self.rows, self.weights, v, out, float(scale))
+    def add_force(self, v: np.ndarray, out: np.ndarray) -> None:
+        """``out += C v`` in place."""
+        add_damping_force(self.band, self.rows, self.weights, v, out)
 
     def force(self, v: np.ndarray) -> np.ndarray:
         """``C v`` (a new array)."""
