@@ -101,6 +101,33 @@ def test_the_discrete_gradient_of_the_torque_is_exact():
     np.testing.assert_allclose(same - fw, -model.live_load_force(U0, 0.0), rtol=1e-13, atol=1e-9)
 
 
+def test_the_cables_discrete_gradient_takes_the_torque_of_its_own_points():
+    """The discrete gradient of the cables with the ``torque`` table plus the load term
+    without the whole elements' points equals the two apart (to round-off), and so keeps
+    the exact energy identity of the load potential."""
+    from femmelan.model import kernels
+
+    rng = np.random.default_rng(4)
+    model = loaded_model([LineLoad(p=3e4, x0=50.0, x1=700.0, e=5.0), LineLoad(p=1e4, e=-3.0, shape="mode", mode=3)],
+                         random_mesh(L, 8, rng))
+    model.set_time(0.0)
+    U0, U1 = random_U(model.space, rng, 1.5), random_U(model.space, rng, 1.5)
+    data = model.slot("loads")
+    geo, H, ell, k_cable = model.slot("cables")[:4]
+
+    def gradient(torque, cables_took_them):
+        res = np.zeros_like(U0)
+        kernels.add_cable_discrete_gradient(U0, U1, geo, H, ell, k_cable, res, torque)
+        add_load_discrete_gradient(U0, U1, data, res, cables_took_them)
+        return res
+
+    apart, fused = gradient(np.zeros((0, data[10].shape[1])), False), gradient(data[10], True)
+    assert (data[7][: data[9][1], 1] >= 0).any()
+    np.testing.assert_allclose(fused, apart, rtol=0, atol=1e-12 * np.abs(apart).max())
+    without = gradient(np.zeros_like(data[10]), True)  # the table really carries the whole elements' torque
+    assert np.abs(apart - without).max() > 1e3
+
+
 def test_time_factor_and_moving_patch():
     load = LineLoad(p=100.0, x0=-50.0, x1=0.0, frequency=0.5, phase=0.3, t_on=2.0, t_off=10.0, speed=25.0)
     assert load.factor(1.9) == 0.0 and load.factor(10.0) == 0.0
@@ -224,32 +251,35 @@ def test_a_driven_damped_run_end_to_end(tmp_path, capsys):
     assert [ld["p"] for ld in info["load"]] == [20000.0, 5000.0] and info["damping"]["alpha"] == 0.05
 
 
-def test_the_torque_reuses_the_cables_values_only_where_they_are_its_own():
-    """On elements a patch covers whole, the Newton assembly takes cos θ, sin θ from the
-    cables' pass at the same state: the force and band equal those evaluated at the load's
-    own points to round-off, on a non-uniform mesh with patch edges inside elements; a
-    stale cable pass changes the result (the values are really taken from there)."""
-    from femmelan.model import assembly, loads as loads_module
+def test_the_cables_pass_takes_the_torque_only_where_the_points_are_its_own():
+    """On elements a patch covers whole, the cables' pass adds the load torque and its
+    tangent from the ``torque`` table and the load term leaves those points out: cables
+    plus the rest of the points equal cables without torque plus all the points (to
+    round-off), on a non-uniform mesh with patch edges inside elements and two loads
+    overlapping; a zeroed table changes the result (the values are really taken from there)."""
+    from femmelan.model import kernels, loads as loads_module
 
     rng = np.random.default_rng(7)
     model = loaded_model([LineLoad(p=3e4, x0=50.0, x1=700.0, e=5.0), LineLoad(p=1e4, e=-3.0, shape="mode", mode=3)],
                          random_mesh(L, 10, rng))
     model.set_time(0.0)
     U = random_U(model.space, rng, 1.2)
-    data, qp = model.slot("loads"), model.slot("cables")[5]
+    data = model.slot("loads")
+    geo, H, ell, k_cable, P, qp = model.slot("cables")
     n, kd1 = U.size, model.stiffness_band.shape[1]
 
-    def terms(reuse):
+    def terms(torque, cables_took_them):
         res, band = np.zeros(n), np.zeros((n, kd1))
-        loads_module.add_load_terms(U, data, res, band, True, qp, reuse)
+        kernels.add_cable_terms(U, geo, H, ell, k_cable, res, band, np.zeros((2, n)), True, qp, P, torque)
+        loads_module.add_load_terms(U, data, res, band, True, qp, cables_took_them)
         return res, band
 
-    assembly.add_nonlinear(U, model.slots, np.zeros(n), np.zeros((n, kd1)), np.zeros((2, n)), np.zeros(2), False)
-    (r0, b0), (r1, b1) = terms(False), terms(True)
+    (r0, b0), (r1, b1) = terms(np.zeros((0, qp.shape[1])), False), terms(data[10], True)
     np.testing.assert_allclose(r1, r0, rtol=0, atol=1e-12 * np.abs(r0).max())
     np.testing.assert_allclose(b1, b0, rtol=0, atol=1e-12 * np.abs(b0).max())
     whole = data[7][: data[9][1], 1] >= 0
     assert whole.any() and not whole.all()  # both kinds of points are there
-    qp[:] = 0.0  # a stale pass
-    r2, _ = terms(True)
-    assert np.abs(r2 - r0).max() > 1e-3 * np.abs(r0).max()
+    whole_part = r0 - terms(np.zeros((0, qp.shape[1])), True)[0]  # the torque of the whole elements' points
+    assert np.abs(whole_part).max() > 1e3  # [N m]
+    r2, _ = terms(np.zeros_like(data[10]), True)  # a zeroed table: exactly that part missing
+    np.testing.assert_allclose(r0 - r2, whole_part, rtol=0, atol=1e-12 * np.abs(r0).max())

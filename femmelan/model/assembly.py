@@ -14,8 +14,8 @@ Slots:
 * ``cables`` (low-rank rows 0, 1): the two cables through inextensible hangers,
   :mod:`femmelan.model.kernels`; data ``(geometry, H, ℓ, A Ec/Lc, P, qp)``.
 * ``loads`` (banded only): the θ part ``−∫ p e sin θ`` of the live loads at the time last
-  set, :mod:`femmelan.model.loads`; data ``(nodes, ŝ, ŵ, pos, live, L, points, …)``; on
-  elements a patch covers whole it takes ``cos θ``, ``sin θ`` from the cables' pass.
+  set, :mod:`femmelan.model.loads`; data ``(nodes, ŝ, ŵ, pos, live, L, points, …, torque)``;
+  on elements a patch covers whole the cables' pass adds them (its ``torque`` table).
 * ``free_cables`` (low-rank rows 0, 1): the cables on their own fields ``v±`` of the
   extensible-hanger model (MODEL.md §8), :mod:`femmelan.model.cable_kernels`; data
   ``(geometry on v±, H, A Ec/Lc)``.  It shares the two low-rank rows with ``cables``: a
@@ -69,10 +69,11 @@ def add_nonlinear(U, slots, res, band, b, kc, with_band):
     b[:, :] = 0.0
     kc[0] = k_cable
     kc[1] = k_cable
-    if H != 0.0 or k_cable != 0.0:
-        kernels.add_cable_terms(U, geo, H, ell, k_cable, res, band, b, with_band, qp, P)
+    cables = H != 0.0 or k_cable != 0.0
+    if cables:
+        kernels.add_cable_terms(U, geo, H, ell, k_cable, res, band, b, with_band, qp, P, slots[1][10])
     if slots[1][4].shape[0]:
-        loads.add_load_terms(U, slots[1], res, band, with_band, qp, H != 0.0 or k_cable != 0.0)
+        loads.add_load_terms(U, slots[1], res, band, with_band, qp, cables)
     fgeo, fH, fk = slots[2]
     if fH != 0.0 or fk != 0.0:
         kc[0] = fk
@@ -86,10 +87,11 @@ def add_nonlinear(U, slots, res, band, b, kc, with_band):
 def add_nonlinear_discrete_gradient(U0, U1, slots, res):
     """Add every slot's discrete gradient ``F̄(U₀, U₁)`` (``F̄·(U₁ − U₀) = Π(U₁) − Π(U₀)``) to ``res``."""
     geo, H, ell, k_cable, P, qp = slots[0]
-    if H != 0.0 or k_cable != 0.0:
-        kernels.add_cable_discrete_gradient(U0, U1, geo, H, ell, k_cable, res)
+    cables = H != 0.0 or k_cable != 0.0
+    if cables:
+        kernels.add_cable_discrete_gradient(U0, U1, geo, H, ell, k_cable, res, slots[1][10])
     if slots[1][4].shape[0]:
-        loads.add_load_discrete_gradient(U0, U1, slots[1], res)
+        loads.add_load_discrete_gradient(U0, U1, slots[1], res, cables)
     fgeo, fH, fk = slots[2]
     if fH != 0.0 or fk != 0.0:
         cable_kernels.add_free_cable_discrete_gradient(U0, U1, fgeo, fH, fk, res)
@@ -112,10 +114,11 @@ def add_nonlinear_discrete_gradient_tangent(U0, U1, U_mid, slots, scratch, band,
     b[:, :] = 0.0
     kc[0] = k_cable
     kc[1] = k_cable
-    if H != 0.0 or k_cable != 0.0:
-        kernels.add_cable_terms(U_mid, geo, H, ell, k_cable, scratch, band, b, True, qp, P)
+    cables = H != 0.0 or k_cable != 0.0
+    if cables:
+        kernels.add_cable_terms(U_mid, geo, H, ell, k_cable, scratch, band, b, True, qp, P, slots[1][10])
     if slots[1][4].shape[0]:
-        loads.add_load_terms(U_mid, slots[1], scratch, band, True, qp, H != 0.0 or k_cable != 0.0)
+        loads.add_load_terms(U_mid, slots[1], scratch, band, True, qp, cables)
     fgeo, fH, fk = slots[2]
     if fH != 0.0 or fk != 0.0:
         kc[0] = fk

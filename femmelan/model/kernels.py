@@ -144,9 +144,13 @@ def _cable_pass(U, geo, ell, H, qp):
 
 
 @nb.njit(cache=True)
-def add_cable_terms(U, geo, H, ell, kc, res, band, b, with_band, qp, P):
+def add_cable_terms(U, geo, H, ell, kc, res, band, b, with_band, qp, P, torque):
     """Add the cable force to ``res`` and (if ``with_band``) the local tangent to ``band``;
     write the cable gradients ``b[0] = b₊``, ``b[1] = b₋``.  Returns ``(Γ₊, Γ₋)``.
+
+    ``torque`` (n_el × n_q, or empty) adds the live loads' torque at the quadrature points,
+    ``Σ W e`` of :mod:`~femmelan.model.loads`: force ``−τ_q cos θ N_θ``, tangent
+    ``+τ_q sin θ N_θ N_θᵀ``, into the same element sums (no pass of its own).
 
     ``qp`` is a workspace of shape (n_el, n_q, :data:`QP_FIELDS`), ``P`` the shape-product
     tables of :func:`shape_products` on the unit reference element (n_q, 4, 4, 4).  Per
@@ -168,6 +172,7 @@ def add_cable_terms(U, geo, H, ell, kc, res, band, b, with_band, qp, P):
     re = np.empty(8)
     be = np.empty((2, 8))
     scale = np.empty(8)
+    loaded = torque.shape[0] > 0
     for e in range(n_el):
         h = _element_tables(geo, e, Ne, Nxe)
         base = pos[0] * e
@@ -197,6 +202,10 @@ def add_cable_terms(U, geo, H, ell, kc, res, band, b, with_band, qp, P):
                 re[a] += fp * dp[a] + fm * dm[a]
                 be[0, a] += W * chi_p * dp[a]
                 be[1, a] += W * chi_m * dm[a]
+            tq = torque[e, q] if loaded else 0.0
+            if loaded:
+                for a in range(4):
+                    re[_T[a]] -= tq * c * Ne[q, a]
             if not with_band:
                 continue
             kp = W * Tp / (rp * rp * rp)  # W T₊ χ'(p₊)
@@ -215,7 +224,7 @@ def add_cable_terms(U, geo, H, ell, kc, res, band, b, with_band, qp, P):
             c_ww = k_same * inv_h2
             c_tt0 = l2 * c * c * inv_h2
             c_tt1 = (-l2 * c * sx - tau * s) * inv_h
-            c_tt2 = l2 * sx * sx - tau * c * th_x
+            c_tt2 = l2 * sx * sx - tau * c * th_x + tq * s
             c_wt0 = k_mixed * c * inv_h2
             c_wt3 = -k_mixed * sx * inv_h
             for bb in range(4):
@@ -271,8 +280,10 @@ def _sinc(z):
 
 
 @nb.njit(cache=True)
-def add_cable_discrete_gradient(U0, U1, geo, H, ell, kc, res):
-    """Add the discrete gradient ``F̄_c(U₀, U₁)`` of the cable energy to ``res``.
+def add_cable_discrete_gradient(U0, U1, geo, H, ell, kc, res, torque):
+    """Add the discrete gradient ``F̄_c(U₀, U₁)`` of the cable energy to ``res``, and that of the
+    live loads' torque potential ``−Σ_q τ_q sin θ`` at the points of the ``torque`` table
+    (:func:`add_cable_terms`; empty: none), ``−τ_q cos θ̄ sinc(Δθ/2) N_θ``.
 
     ``F̄_c · (U₁ − U₀) = Π_c(U₁) − Π_c(U₀)`` holds exactly (to round-off) for the cable
     energy ``Π_c = Σ± [H ∫ ξ (r± − ξ) + (kc/2) Γ±²]``, and ``F̄_c(U, U) = F_c(U)``.  Built
@@ -294,6 +305,7 @@ def add_cable_discrete_gradient(U0, U1, geo, H, ell, kc, res):
     g1p, g1m = cable_lengths(U1, geo, ell)
     gbar_p = 0.5 * (g0p + g1p)
     gbar_m = 0.5 * (g0m + g1m)
+    loaded = torque.shape[0] > 0
     for e in range(n_el):
         h = _element_tables(geo, e, Ne, Nxe)
         base = pos[0] * e
@@ -310,13 +322,16 @@ def add_cable_discrete_gradient(U0, U1, geo, H, ell, kc, res):
             dr_p = (p0p + p1p) / (math.sqrt(1.0 + p0p * p0p) + math.sqrt(1.0 + p1p * p1p))
             dr_m = (p0m + p1m) / (math.sqrt(1.0 + p0m * p0m) + math.sqrt(1.0 + p1m * p1m))
             half = 0.5 * (th1 - th0)
-            d_cos = -math.sin(0.5 * (th0 + th1)) * _sinc(half)
+            sinc = _sinc(half)
+            d_cos = -math.sin(0.5 * (th0 + th1)) * sinc
             c_bar = 0.5 * (c0 + c1)
             thx_bar = 0.5 * (th_x0 + th_x1)
             W = wr[q] * h
             fp = W * (H * xi[e, q] + kc * gbar_p) * dr_p
             fm = W * (H * xi[e, q] + kc * gbar_m) * dr_m
+            ft = torque[e, q] * math.cos(0.5 * (th0 + th1)) * sinc if loaded else 0.0
             for a in range(4):
                 res[base + pos[1 + _W[a]]] += (fp + fm) * Nxe[q, a]
-                res[base + pos[1 + _T[a]]] += ell * (fp - fm) * (c_bar * Nxe[q, a] + thx_bar * d_cos * Ne[q, a])
+                res[base + pos[1 + _T[a]]] += (ell * (fp - fm) * (c_bar * Nxe[q, a] + thx_bar * d_cos * Ne[q, a])
+                                               - ft * Ne[q, a])
     return gbar_p, gbar_m

@@ -18,16 +18,21 @@ per point its weight ``W = ŵ_q |piece| · density(x) · p·factor(t)``, the loa
 four Hermite values ``N(x)`` of its element.  A fixed load's points are made once (only
 their amplitude follows the time); a moving load's are made again at every time.  A
 point of an element that the patch covers whole is a quadrature point of the cable
-kernel too (``q ≥ 0``): there the Newton assembly takes ``cos θ``, ``sin θ`` from the
-cables' pass at the same state instead of evaluating them again.
+kernel too (``q ≥ 0``): there the cables' pass adds the torque and its tangent to its own
+element sums (Newton's assembly), and Newmark's end-of-step torque takes ``cos θ`` from
+that pass at the same state instead of evaluating it again.
 
-Slot data ``(nodes, ŝ, ŵ, pos, live, L, points, point_ids, unit_w, count)``: node
+Slot data ``(nodes, ŝ, ŵ, pos, live, L, points, point_ids, unit_w, count, torque, unit_vec)``: node
 coordinates, the reference Gauss rule on [0, 1], ``pos = [d, w₀…w₃, θ₀…θ₃]`` (DOFs per node,
 element-local positions of the w and θ coefficients), ``live`` (n_loads × 5) =
 ``[lo, hi, p·factor(t), e, j]`` per load at the time last set (``j = 0``: uniform density),
 the load points ``points`` (K × 6: ``W, e, N₀…N₃``), ``point_ids`` (K × 3: element, ``q`` or
-−1, load), ``unit_w`` (K: the weights without the amplitude) and ``count`` = (points of the
-fixed loads, all points).
+−1, load), ``unit_w`` (K: the weights without the amplitude), ``count`` = (points of the
+fixed loads, all points) and ``torque`` (n_el × n_q, empty if no load is eccentric: ``Σ W e``
+of the points at each element's quadrature point ``q ≥ 0``) and ``unit_vec`` (n_loads × n:
+each fixed load's w vector at unit amplitude), which the cables' pass adds to its own element
+sums (:func:`~femmelan.model.kernels.add_cable_terms`): where the cables are active the
+load terms then skip those points.
 """
 
 from __future__ import annotations
@@ -55,15 +60,16 @@ def _positions(space) -> np.ndarray:
     return np.array([space.dofs_per_node, *lw, *lt], dtype=np.int64)
 
 
-def load_data(space, n_loads: int):
+def load_data(space, n_loads: int, eccentric: bool = True):
     """Slot data for ``n_loads`` loads on ``space`` (``live`` zero and no points: no load
     until a time is set).  Room for every load over the whole span: ``n_loads`` × (elements
-    + 1) × n_q points."""
+    + 1) × n_q points; the ``torque`` table only if some load is ``eccentric``."""
     s, w = space.reference_quadrature()[:2]
     k = n_loads * (space.n_elements + 1) * len(s)
     return (np.ascontiguousarray(space.nodes, dtype=float), np.ascontiguousarray(s), np.ascontiguousarray(w),
             _positions(space), np.zeros((n_loads, LIVE_COLUMNS)), float(space.L), np.zeros((k, 6)),
-            np.zeros((k, 3), dtype=np.int64), np.zeros(k), np.zeros(2, dtype=np.int64))
+            np.zeros((k, 3), dtype=np.int64), np.zeros(k), np.zeros(2, dtype=np.int64),
+            np.zeros((space.n_elements if n_loads and eccentric else 0, len(s))), np.zeros((n_loads, space.n_dofs)))
 
 
 def inactive_load_data(space):
@@ -125,7 +131,8 @@ def _patch_points(data, lo, hi, k_sine, ecc, amp, load, start):
 
 
 def make_fixed_points(data, table, moving) -> None:
-    """The points of the fixed loads (rows ``0 … count[0]``; amplitudes set by :func:`set_loads_time`)."""
+    """The points of the fixed loads (rows ``0 … count[0]``; amplitudes set by
+    :func:`set_loads_time`) and their w vectors at unit amplitude."""
     L, count = data[5], data[9]
     k = 0
     for i in range(table.shape[0]):
@@ -133,6 +140,22 @@ def make_fixed_points(data, table, moving) -> None:
             k = _patch_points(data, max(table[i, 1], 0.0), min(table[i, 2], L), int(table[i, 9]), table[i, 3], 0.0,
                               i, k)
     count[0] = count[1] = k
+    data[11][:] = 0.0
+    _add_w_vector(data, 0, k, data[8], data[11])
+
+
+@nb.njit(cache=True)
+def _add_w_vector(data, start, stop, weights, vectors):
+    """``vectors[load] += weights_j N_w(x_j)`` for the points ``start … stop``: the w vector of
+    each load (``vectors`` with one row; or its own row per load)."""
+    pos, points, ids = data[3], data[6], data[7]
+    d = pos[0]
+    for j in range(start, stop):
+        row = vectors[min(ids[j, 2], vectors.shape[0] - 1)]
+        W = weights[j]
+        base = d * ids[j, 0]
+        for c in range(4):
+            row[base + pos[1 + c]] += W * points[j, 2 + c]
 
 
 @nb.njit(cache=True)
@@ -140,31 +163,41 @@ def set_loads_time(t, table, scale, moving, data, amps, vec):
     """The loads at time ``t`` [s] (:meth:`~femmelan.actions.LineLoad.factor` and ``patch``):
     the slot's ``live`` rows ``[lo, hi, p·cos(2πft + φ)·scale, e, j]`` (factor 0 outside
     ``t_on ≤ t < t_off``; the patch shifted by ``speed·(t − t_on)`` after ``t_on``, clipped to
-    the span), the points' weights (the moving loads' points made anew) and the w vector
-    ``vec = Σ_points W N_w``, all in place."""
-    live, L, pos, points, ids, unit_w, count = data[4], data[5], data[3], data[6], data[7], data[8], data[9]
+    the span), the points' weights (the moving loads' points made anew), the ``torque``
+    table and the w vector ``vec = Σ_points W N_w``, all in place; nothing but ``live`` if
+    no load moves and no amplitude changed (a constant load: every time after the first)."""
+    live, L, points, ids, unit_w, count, torque = data[4], data[5], data[6], data[7], data[8], data[9], data[10]
     k = count[0]
+    same = True
     for i in range(table.shape[0]):
         p, x0, x1, ecc, freq, phase = table[i, 0], table[i, 1], table[i, 2], table[i, 3], table[i, 4], table[i, 5]
         t_on, t_off, speed = table[i, 6], table[i, 7], table[i, 8]
         factor = math.cos(2.0 * math.pi * freq * t + phase) if t_on <= t < t_off else 0.0
         shift = speed * (t - t_on) if speed != 0.0 and t > t_on else 0.0
         amp = p * factor * scale
+        same = same and amp == amps[i] and not moving[i]
         amps[i] = amp
         lo, hi = max(x0 + shift, 0.0), min(x1 + shift, L)
         live[i, 0], live[i, 1], live[i, 2], live[i, 3], live[i, 4] = lo, hi, amp, ecc, table[i, 9]
         if moving[i]:
             k = _patch_points(data, lo, hi, int(table[i, 9]), ecc, amp, i, k)
+    if same and count[1] == k:
+        return
     count[1] = k
     for j in range(count[0]):
         points[j, 0] = unit_w[j] * amps[ids[j, 2]]
     vec[:] = 0.0
-    d = pos[0]
-    for j in range(k):
-        W = points[j, 0]
-        base = d * ids[j, 0]
-        for c in range(4):
-            vec[base + pos[1 + c]] += W * points[j, 2 + c]
+    for i in range(table.shape[0]):  # the fixed loads: their unit vectors (contiguous, no scatter)
+        if not moving[i] and amps[i] != 0.0:
+            unit = data[11][i]
+            for r in range(vec.size):
+                vec[r] += amps[i] * unit[r]
+    _add_w_vector(data, count[0], k, points[:, 0], vec.reshape((1, vec.size)))  # the moving ones' points
+    if torque.shape[0]:
+        torque[:, :] = 0.0
+        for j in range(k):
+            if ids[j, 1] >= 0:
+                torque[ids[j, 0], ids[j, 1]] += points[j, 0] * points[j, 1]
 
 
 @nb.njit(cache=True, inline="always")
@@ -176,37 +209,55 @@ def _theta(U, base, pos, points, j):
 
 
 @nb.njit(cache=True)
-def add_load_terms(U, data, res, band, with_band, qp, reuse):
+def add_load_terms(U, data, res, band, with_band, qp, cables_took_them):
     """Add the θ part of the loads at the time last set: ``res += −∫ p e cos θ N_θ`` and
-    (if ``with_band``) ``band += ∫ p e sin θ N_θ N_θᵀ`` (upper band storage).  With ``reuse``,
-    ``qp`` holds the cable kernel's ``cos θ, sin θ`` at this ``U`` (n_el × n_q × ≥ 2): the
-    points on whole elements take them from there."""
+    (if ``with_band``) ``band += ∫ p e sin θ N_θ N_θᵀ`` (upper band storage).  With
+    ``cables_took_them`` the points on whole elements (``q ≥ 0``) are left out: the cables'
+    pass has added them from the ``torque`` table.  Consecutive points of one element sum
+    into a local 4 × 4 matrix, added to the band once (``qp``: unused, kept for the slot's
+    call signature)."""
     pos, points, ids, count = data[3], data[6], data[7], data[9]
     kd = band.shape[1] - 1
     d = pos[0]
+    Ke = np.zeros((4, 4))  # upper triangle of the current element's θ–θ block
+    current = -1
     for j in range(count[1]):
         W = points[j, 0] * points[j, 1]
-        if W == 0.0:
-            continue
         e, q = ids[j, 0], ids[j, 1]
+        if W == 0.0 or (cables_took_them and q >= 0):
+            continue
         base = d * e
-        if reuse and q >= 0:
-            c, s = qp[e, q, 0], qp[e, q, 1]
-        else:
-            th = _theta(U, base, pos, points, j)
-            c = math.cos(th)
-            s = math.sin(th) if with_band else 0.0
-        fc = W * c
+        th = _theta(U, base, pos, points, j)
+        fc = W * math.cos(th)
         for a in range(4):
             res[base + pos[5 + a]] -= fc * points[j, 2 + a]
         if with_band:
-            ks = W * s
+            if e != current:
+                _add_theta_block(Ke, d * current, pos, kd, band)
+                current = e
+            ks = W * math.sin(th)
             for cj in range(4):
-                jj = base + pos[5 + cj]
-                for ci in range(4):
-                    ii = base + pos[5 + ci]
-                    if ii <= jj:
-                        band[jj, kd + ii - jj] += ks * points[j, 2 + ci] * points[j, 2 + cj]
+                kn = ks * points[j, 2 + cj]
+                for ci in range(cj + 1):
+                    Ke[ci, cj] += kn * points[j, 2 + ci]
+    _add_theta_block(Ke, d * current, pos, kd, band)
+
+
+@nb.njit(cache=True, inline="always")
+def _add_theta_block(Ke, base, pos, kd, band):
+    """Add the upper 4 × 4 θ–θ block ``Ke`` of the element whose DOFs start at ``base`` (< 0:
+    none) to ``band`` and zero it."""
+    if base < 0:
+        return
+    for cj in range(4):
+        jj = base + pos[5 + cj]
+        for ci in range(cj + 1):
+            ii = base + pos[5 + ci]
+            if ii <= jj:
+                band[jj, kd + ii - jj] += Ke[ci, cj]
+            else:
+                band[ii, kd + jj - ii] += Ke[ci, cj]
+            Ke[ci, cj] = 0.0
 
 
 @nb.njit(cache=True)
@@ -226,13 +277,13 @@ def add_torque(U, data, out, qp, reuse):
 
 
 @nb.njit(cache=True)
-def add_load_discrete_gradient(U0, U1, data, res):
+def add_load_discrete_gradient(U0, U1, data, res, cables_took_them=False):
     """Add ``−∫ p e cos θ̄ sinc(Δθ/2) N_θ`` to ``res``: ``F̄·(U₁ − U₀) = Π_θ(U₁) − Π_θ(U₀)`` exactly,
-    ``Π_θ = −∫ p e sin θ`` at the time last set."""
+    ``Π_θ = −∫ p e sin θ`` at the time last set (``cables_took_them``: as in :func:`add_load_terms`)."""
     pos, points, ids, count = data[3], data[6], data[7], data[9]
     for j in range(count[1]):
         W = points[j, 0] * points[j, 1]
-        if W == 0.0:
+        if W == 0.0 or (cables_took_them and ids[j, 1] >= 0):
             continue
         base = pos[0] * ids[j, 0]
         t0 = _theta(U0, base, pos, points, j)
@@ -277,7 +328,7 @@ class LiveLoads(Term):
     time_dependent = True
 
     def slot_data(self, model):
-        return load_data(model.space, len(self.loads))
+        return load_data(model.space, len(self.loads), self.eccentric)
 
     def _state(self, model) -> dict:
         st = model.term_state(self.name)
