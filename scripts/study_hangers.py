@@ -279,16 +279,23 @@ def map_figure(out: Path) -> None:
         maps[f"elastic, k_h = {path.stem.split('_')[-1]} N/m²"] = json.loads(path.read_text())
     fig, ax = plt.subplots(figsize=(8, 4))
     width = 0.8 / len(maps)
+    drawn = []
     for i, (label, data) in enumerate(maps.items()):
         rows = data["rows"]
         modes = [r["mode"] for r in rows]
         values = [r["threshold"] if r["threshold"] is not None else np.nan for r in rows]
-        ax.bar(np.array(modes) + (i - (len(maps) - 1) / 2) * width, values, width, label=label)
+        drawn.append((ax.bar(np.array(modes) + (i - (len(maps) - 1) / 2) * width, values, width, label=label), rows))
     ax.set_xlabel("excited vertical mode j")
     ax.set_ylabel("threshold a_th [m]")
     ax.set_xticks(range(1, 11))
     ax.legend(fontsize=8)
-    ax.set_title("Tacoma, FE N = 64, dt = 5 ms: torsional thresholds with both hanger models")
+    for bars, rows in drawn:  # the run at a_th failed (slack cables): the model's end, not an instability
+        for bar, r in zip(bars, rows):
+            if r["threshold"] is not None and r["threshold"] in (r.get("failed") or []):
+                bar.set_hatch("///")
+                bar.set_edgecolor("black")
+    ax.set_title("Tacoma, FE N = 64, dt = 5 ms: torsional thresholds with both hanger models\n"
+                 "(hatched: the run at a_th fails at slack cables, the model's end, not an instability)", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "map_elastic.png", dpi=110)
 
