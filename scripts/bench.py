@@ -311,33 +311,6 @@ def step_costs(elements, dt, scheme, repeats, t_end=10.0):
     return {name: statistics.median(v) for name, v in samples.items()}, iterations
 
 
-def validity_cost(repeats: int, t_end: float = 30.0) -> None:
-    """The share of a run that the validity monitor's sampling costs: CPU time of whole
-    ``simulate`` runs (no output file) with its default sampling (every 20 ms) against the
-    same runs checked at the output rows only (its ``sample_interval`` default raised for
-    the measurement: the runners construct it without arguments), interleaved, medians."""
-    from femmelan.monitors.validity import ValidityMonitor
-
-    default = ValidityMonitor.__init__.__defaults__
-    print(f"validity monitor: share of a {t_end:g}-s run (no output, CPU time, median of {repeats})")
-    try:
-        for elements, dt in ((64, 0.01), (512, 0.01), (128, 0.0025)):
-            case = load_case(None, [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}"])
-            simulate(case)
-            samples = {0.02: [], 1e9: []}
-            for _ in range(repeats):
-                for interval in samples:
-                    ValidityMonitor.__init__.__defaults__ = (interval,)
-                    c0 = time.process_time()
-                    simulate(case)
-                    samples[interval].append(time.process_time() - c0)
-            a, b = statistics.median(samples[0.02]), statistics.median(samples[1e9])
-            print(f"N = {elements:5d}, dt = {dt:g} s: every 20 ms {a:.3f} s, output rows only {b:.3f} s, "
-                  f"monitor {100 * (a - b) / a:.1f} %")
-    finally:
-        ValidityMonitor.__init__.__defaults__ = default
-
-
 def step_cost_table(repeats: int) -> None:
     print(f"CPU time of one time step with damping and live loads, N = 128, dt = 2.5 ms, mode 9 at 3.87 m, "
           f"whole 10 s runs without output (median of {repeats}; Newton iterations per step in brackets)")
@@ -354,15 +327,11 @@ def main():
     parser.add_argument("--processes", action="store_true", help="only the whole-process output-cost table")
     parser.add_argument("--steps-only", action="store_true", help="only the step costs with damping and loads")
     parser.add_argument("--hangers", action="store_true", help="only the elastic-against-inextensible hanger table")
-    parser.add_argument("--validity", action="store_true", help="only the validity monitor's share of a run")
     parser.add_argument("--runs", action="store_true",
                         help="the README's tables: whole processes, iterations inside runs, batch throughput, modal run")
     args = parser.parse_args()
     if args.hangers:
         hanger_costs(args.repeats)
-        return
-    if args.validity:
-        validity_cost(args.repeats)
         return
     if args.runs:
         output_cost(args.repeats)

@@ -1,8 +1,8 @@
 """What the validity monitor costs (issue 11: under 5 % of a run).
 
-    PYTHONPATH=. python scripts/bench_validity.py [--t-end 120] [--repeats 3] [--sample-interval 0.02]
+    PYTHONPATH=. python scripts/bench_validity.py [--t-end 120] [--repeats 3] [--sample-interval 0.02] [--set KEY=VALUE ...]
 
-Runs ``cases/tacoma.toml`` (N = 128, dt = 2.5 ms, Newmark; no output file) alternately
+Runs ``cases/tacoma.toml`` (N = 128, dt = 2.5 ms, Newmark, or as ``--set`` changes it; no output file) alternately
 without the monitor (every run's :class:`~femmelan.monitors.validity.ValidityMonitor`
 replaced by a no-op observer) and with it, ``--repeats`` times each, and prints the
 median wall and CPU times and their ratios; and, inside every run with the monitor,
@@ -101,8 +101,9 @@ def main() -> None:
     p.add_argument("--t-end", type=float, default=120.0)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--sample-interval", type=float, default=0.02, help="the monitor's sampling [s] (0: every step)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="case overrides, e.g. time.dt=0.01")
     args = p.parse_args()
-    case = load_case(ROOT / "cases" / "tacoma.toml", [f"time.t_end={args.t_end}"])
+    case = load_case(ROOT / "cases" / "tacoma.toml", [*args.set, f"time.t_end={args.t_end}"])
 
     def monitor(*a, **k):
         TimedValidity.spent.append(0.0)
