@@ -6,9 +6,9 @@ Each is compiled once for any half-bandwidth and once for each of the models'
 half-bandwidths, 7 (the deck's Hermite fields w, θ: 4 DOFs per node) and 13 (the
 elastic-hanger model's v₊, w, θ, v₋), where the rows away from the matrix's end run
 loops of a constant trip count: the same operations in the same order (the same bits,
-tests check it), 25–50 % faster (``scripts/bench.py``; N = 128: factor 18 → 13 µs and
-83 → 62 µs, three-column substitution 14 → 8.4 µs and 47 → 26 µs, matvec 5.5 → 2.9 µs
-and 17.7 → 9.1 µs for kd = 7 and 13).
+tests check it), 25–50 % faster (measured alone at N = 128, medians of 7: factor 18 → 13 µs
+and 83 → 62 µs, three-column substitution 14 → 8.4 µs and 47 → 26 µs, matvec 5.5 → 2.9 µs
+and 17.7 → 9.1 µs for kd = 7 and 13; whole runs: README, "Speed").
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ __all__ = ["band_cholesky", "band_cholesky_solve", "band_matvec_add"]
 def _band_kernels(fixed_kd: int):
     """The banded Cholesky factorization and substitutions, compiled for the half-bandwidth
     ``fixed_kd`` (a compile-time constant: the rows away from the matrix's end run loops of a
-    known trip count, 30–35 % faster, the same operations in the same order, so the same
-    bits), or for any half-bandwidth (``fixed_kd = 0``, read from the array)."""
+    known trip count, the same operations in the same order, so the same bits), or for any
+    half-bandwidth (``fixed_kd = 0``, read from the array)."""
 
     @nb.njit(cache=True, inline="never" if fixed_kd else "always")  # (measured: the faster choice of each)
     def pivot(c, flat, u, j, inv, kd, width, masked):
