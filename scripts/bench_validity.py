@@ -9,7 +9,9 @@ median wall and CPU times and their ratios; and, inside every run with the monit
 the time spent in the monitor's ``update`` against the run's wall time (the direct cost,
 measured under the same load as the run itself), plus the monitor's indirect cost: the
 extra compiled calls of the time loop (one per ``step_interval`` steps instead of one per
-output row) times the overhead of one call, measured in the same process.  These are the
+output row) times the overhead of one call, measured in the same process (none where its checks run inside the compiled loop, the
+inextensible model: there the checks between rows are part of the loop's time and only
+the A/B ratio counts them).  These are the
 robust figures on a shared machine; the A/B ratio holds every cost but is noisy there.
 Compare only ratios measured in the same invocation.
 """
@@ -126,7 +128,11 @@ def main() -> None:
               f"{1e6 * m0 / n_steps:.1f} us")
     check, call, k = unit_costs(case, args.sample_interval)
     rows = n_steps // max(1, round(case.output.interval / case.time.dt))
-    extra_calls = max(0, n_steps // k - rows)
+    from femmelan.runners.fe import FERun
+
+    # with its checks inside the compiled loop (inextensible hangers) the monitor adds no calls
+    in_loop = FERun.sample_in_loop and not case.hangers.elastic
+    extra_calls = 0 if in_loop else max(0, n_steps // k - rows)
     fractions = [spent / wall for spent, (wall, _) in zip(TimedValidity.spent[1:], times["with"])]
     indirect = statistics.median(extra_calls * call / wall for wall, _ in times["with"])
     print("time in the monitor / run wall time, same run: "

@@ -133,7 +133,7 @@ def test_compiled_loop_is_the_python_step(scheme, forced):
     data = loop.chunk_data(stepper)
     loop.advance(30, 0, run.dt, U, V, A, *data, run.model.mass_band, run.model.stiffness_band,
                  run.space.constrained.astype(np.int64), m.P_theta, m.P_w, m.max_theta, m.max_w, m.onset, 1e9, 10.0,
-                 False, np.zeros((8, run.space.n_dofs)), out)
+                 False, np.zeros((8, run.space.n_dofs)), out, loop.NO_SAMPLING)
     D, W = data[5][11][:2]
     for _ in range(30):  # on the grid t = step · dt, as the runner's states (the loads see t)
         state = dataclasses.replace(stepper.step(state), t=(state.step + 1) * run.dt)

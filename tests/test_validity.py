@@ -265,6 +265,39 @@ def test_restart_with_the_monitor_is_bit_identical(tmp_path):
         assert a[name].dtype == b[name].dtype and a[name].tobytes() == b[name].tobytes(), name
 
 
+def test_checks_inside_the_compiled_loop_are_those_of_the_returns_to_python(tmp_path, monkeypatch):
+    """Between output rows the validity monitor's checks run inside the compiled loop (no
+    return to Python per check); a run so made writes the same ``/validity`` rows and
+    summary, bit for bit, as one that returns to Python for every check (``every`` = 2 steps
+    at dt = 10 ms; slack hangers, a slack cable and an overturned deck within 12 s; the
+    criterion stops the second pair of runs), and the loop really made the checks."""
+    import h5py
+
+    from femmelan.runners.fe import FERun
+
+    taken = []
+    original = ValidityMonitor.take_records
+    monkeypatch.setattr(ValidityMonitor, "take_records", lambda self, r: (taken.append(len(r)), original(self, r)))
+    for extra in ([], ["stability.stop_when_unstable=true"]):
+        case = load_case(None, ["mesh.elements=32", "time.dt=0.01", "time.t_end=12.0", *extra])
+        results = {}
+        for in_loop in (True, False):
+            monkeypatch.setattr(FERun, "sample_in_loop", in_loop)
+            taken.clear()
+            results[in_loop] = simulate(case, output=tmp_path / f"{in_loop}.h5", overwrite=True)
+            assert (sum(taken) > 0) == in_loop
+        a, b = results[True], results[False]
+        assert a.validity == b.validity and a.validity["hangers_slack"] and a.steps == b.steps
+        if not extra:
+            assert a.validity["cables_slack"] and a.validity["overturned"] and a.validity["first_overturn_time"] > 10
+        assert a.validity["sampled"].startswith("every 2 time steps")
+        with h5py.File(tmp_path / "True.h5") as f, h5py.File(tmp_path / "False.h5") as g:
+            assert set(f["validity"]) == set(g["validity"]) and "hanger_ratio" in f["validity"]
+            for name in f["validity"]:
+                assert f["validity"][name][()].tobytes() == g["validity"][name][()].tobytes(), name
+    assert a.stability["unstable"] and a.t_final < 12.0  # the criterion stopped the run
+
+
 # ------------------------------------------------------------------ thresholds report validity
 
 class SlackRun:

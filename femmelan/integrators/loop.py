@@ -26,13 +26,15 @@ import numba as nb
 import numpy as np
 
 from ..linalg import band_matvec_add
+from ..model.tension_kernels import _extrema
 from . import forcing
 from .base import NewtonError, State
 from .forcing import DISCRETE_GRADIENT, GENERALIZED_ALPHA, NEWMARK
 from .newton import CONVERGED, STATUS_TEXT, NewtonStepper, settle_algebraic, solve_in
 
 __all__ = ["NEWMARK", "GENERALIZED_ALPHA", "DISCRETE_GRADIENT", "advance", "watch", "chunk_data", "NON_FINITE_STATE",
-           "STOPPED_UNSTABLE", "StagedStepper", "stage_params", "pack_params"]
+           "STOPPED_UNSTABLE", "StagedStepper", "stage_params", "pack_params", "validity_sampling", "NO_SAMPLING",
+           "sample_validity"]
 
 #: status of a step whose Newton converged to a non-finite state
 NON_FINITE_STATE = 100
@@ -165,15 +167,34 @@ def _stage(kind, p, ws, t, dt, U0, V0, A0, U, V, A, U_pred, rhs, mass, stiffness
 
 
 @nb.njit(cache=True)
+def sample_validity(U, t, vd):
+    """The validity monitor's reduction of the state ``U`` at ``t`` [s] into the next row of
+    the records ``vd[13]`` (t, then the 5 values of :func:`~femmelan.model.tension_kernels._extrema`),
+    lowering the per-element minima ``vd[11]`` (``vd``: :data:`NO_SAMPLING`'s layout)."""
+    records, count = vd[13], vd[14]
+    c = count[0]
+    if c >= records.shape[0]:
+        return
+    out = vd[12]
+    _extrema(U, vd[0], vd[1], vd[2], vd[3], vd[4], vd[5], vd[6], vd[7], vd[8], vd[9], vd[10], vd[11], out)
+    records[c, 0] = t
+    for i in range(5):
+        records[c, 1 + i] = out[i]
+    count[0] = c + 1
+
+
+@nb.njit(cache=True)
 def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, fc, mass, stiffness, constrained,
-            P_theta, P_w, max_theta, max_w, onset, level, horizon, stop_when_unstable, scratch, out):
+            P_theta, P_w, max_theta, max_w, onset, level, horizon, stop_when_unstable, scratch, out, vd):
     """Up to ``n`` steps of size ``dt`` [s] from step ``step0`` (``t = step · dt``), in place on
     ``U, V, A``.  Stage ``s`` of a step uses ``workspaces[stages[s]]`` and ``params[stages[s]]``
     with the sub-step ``stage_dt[s]``; ``fc`` is the model's :func:`~femmelan.integrators.forcing.forcing_data`,
     whose flow ``(D, W)`` [J] the steps done add to.  ``out`` receives (steps done, status,
     Newton iterations of the steps done, the largest per step, iterations of the last step
     tried).  ``scratch`` is (8, n_dofs): the stage's start and end states (U, V, A each), a
-    predictor and a right-hand side."""
+    predictor and a right-hand side.  ``vd`` (:data:`NO_SAMPLING`'s layout): every step whose
+    index is a multiple of ``vd[15]`` (> 0) is reduced for the validity monitor
+    (:func:`sample_validity`), so that it needs no return to Python."""
     U0, V0, A0 = scratch[0], scratch[1], scratch[2]
     U1, V1, A1 = scratch[3], scratch[4], scratch[5]
     U_pred, rhs = scratch[6], scratch[7]
@@ -219,10 +240,27 @@ def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, f
         total += its_step
         largest = max(largest, its_step)
         unstable = watch(U, (step0 + k + 1) * dt, P_theta, P_w, max_theta, max_w, onset, level, horizon)
+        if vd[15] > 0 and (step0 + k + 1) % vd[15] == 0:
+            sample_validity(U, (step0 + k + 1) * dt, vd)
         if unstable and stop_when_unstable:
             out[0], out[1], out[2], out[3], out[4] = k + 1, STOPPED_UNSTABLE, total, largest, its_step
             return
     out[0], out[1], out[2], out[3], out[4] = n, CONVERGED, total, largest, largest if n == 0 else its_step
+
+
+def validity_sampling(geo, coefficients, inv_q, ws, element_min, every: int, capacity: int) -> tuple:
+    """The ``vd`` argument of :func:`advance`: the validity monitor's tables (``geo`` its
+    :class:`~femmelan.monitors.tensions.PointTables`, ``coefficients`` ``(H, ℓ, kc, c₂)``,
+    ``inv_q``, workspace, per-element minima), an output buffer, ``capacity`` record rows,
+    their count and the sampling period ``every`` [steps] (0: none)."""
+    return (*geo, *(float(c) for c in coefficients), float(inv_q), ws, element_min, np.empty(5),
+            np.zeros((capacity, 6)), np.zeros(1, dtype=np.int64), int(every))
+
+
+#: :func:`advance`'s ``vd`` for no sampling inside the loop
+NO_SAMPLING = validity_sampling((np.zeros((1, 1, 5, 4)), np.zeros((1, 1)), np.zeros((0, 1)), np.zeros((0, 1)),
+                                 np.zeros(9, dtype=np.int64)), (0.0, 0.0, 0.0, 0.0), 0.0, np.zeros((0, 1, 7)),
+                                np.zeros(0), 0, 0)
 
 
 def pack_params(*values: float) -> np.ndarray:

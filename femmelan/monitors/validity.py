@@ -106,14 +106,47 @@ class ValidityMonitor(Observer):
         self._element_min.fill(math.inf)
 
     # ----- the stream -----
+    def loop_sampling(self, capacity: int) -> tuple | None:
+        """The compiled time loop's ``vd`` (:func:`~femmelan.integrators.loop.validity_sampling`)
+        with room for ``capacity`` samples, if this monitor's checks between output rows can
+        run inside the loop (the inextensible-hanger model; the elastic one's cable tensions
+        are not compiled into it), else None.  The runner then hands its records to
+        :meth:`take_records` before each state it hands out."""
+        if not self.applicable or self.elastic:
+            return None
+        from ..integrators.loop import validity_sampling
+
+        return validity_sampling(self.geo, self.coefficients, self.inv_q, self._ws, self._element_min, self.every,
+                                 capacity)
+
+    def take_records(self, records: np.ndarray) -> None:
+        """The checks the compiled loop made (rows ``t, min h±/q, point, side, min T±, max |θ|``;
+        the per-element minima it lowered in place), in order, as :meth:`update` would have."""
+        for r in records:
+            self._ingest(r[1:], float(r[0]))
+
     def update(self, state, row) -> bool:
         if not self.applicable or (row is None and state.step % self.every):
             return False
-        out, s, iv, t = self._out, self._state, self._iv, float(state.t)
+        out = self._out
         if self.elastic:
             self._elastic_extrema(state.U, out)
         else:
             _extrema(state.U, *self.geo, *self.coefficients, self.inv_q, self._ws, self._element_min, out)
+        self._ingest(out, float(state.t))
+        if row is not None:
+            iv = self._iv
+            values = {"min_hanger_ratio": iv[0], "min_hanger_x": iv[1], "min_hanger_side": np.int8(iv[2]),
+                      "min_cable_tension": iv[3], "max_abs_theta": iv[4],
+                      "overturned": np.int8(iv[4] > 0.5 * math.pi), "hanger_ratio": self._element_min.copy()}
+            self._row = {f"{GROUP}/{name}": value for name, value in values.items()}
+            self._reset_interval()
+        return False
+
+    def _ingest(self, out, t: float) -> None:
+        """One check's reduction ``out`` (:func:`~femmelan.model.tension_kernels._extrema`) at ``t`` [s]
+        into the interval's extrema and the run's summary."""
+        s, iv = self._state, self._iv
         low, x, side, t_low, th = out[0], self.x[int(out[1])], 1.0 - 2.0 * out[2], out[3], out[4]
         if low < iv[0]:
             iv[0], iv[1], iv[2] = low, x, side
@@ -131,13 +164,6 @@ class ValidityMonitor(Observer):
         if th > 0.5 * math.pi and math.isnan(s["overturn_time"]):
             s["overturn_time"] = t
         s["t_last"] = t
-        if row is not None:
-            values = {"min_hanger_ratio": iv[0], "min_hanger_x": iv[1], "min_hanger_side": np.int8(iv[2]),
-                      "min_cable_tension": iv[3], "max_abs_theta": iv[4],
-                      "overturned": np.int8(iv[4] > 0.5 * math.pi), "hanger_ratio": self._element_min.copy()}
-            self._row = {f"{GROUP}/{name}": value for name, value in values.items()}
-            self._reset_interval()
-        return False
 
     def _elastic_extrema(self, U, out) -> None:
         """``out = (min h±/(Mg/2), its flat point index, its side 0/1, min T±, max |θ|)`` of the

@@ -151,13 +151,20 @@ class FERun(Run):
         self.max_iterations = max(self.max_iterations, new.newton_iterations)
         return new, new.newton_iterations
 
+    #: the validity monitor's checks between output rows inside the compiled loop (False: a
+    #: return to Python for each, as before; the results are the same, tests check it)
+    sample_in_loop = True
+
     def items(self):
         """The states handed to the observers: every step when an observer wants each one
         (``every_step``) or the scheme has no compiled stage, else the output rows only, the
         steps between them advanced in one compiled call (:func:`femmelan.integrators.loop.advance`),
         and every ``sample_every``-th step if an observer asks for it (``step_interval``: the
-        validity monitor), in compiled calls of that many steps.  All paths compute the same
-        states, bit for bit."""
+        validity monitor), in compiled calls of that many steps, unless the validity monitor
+        is the only one that asks and its checks can run inside the loop
+        (:meth:`~femmelan.monitors.validity.ValidityMonitor.loop_sampling`): then the loop
+        goes row to row and hands its checks to the monitor before each state.  All paths
+        compute the same states, bit for bit, and the same validity."""
         if self.start_state is None:
             state = self.initial
             stop = self.monitor.update(state, None)
@@ -167,17 +174,28 @@ class FERun(Run):
         compiled = loop.compiled(self._stepper(0))
         every = 1 if self.every_step or not compiled else self.every
         sample = self.sample_every if 0 < self.sample_every < every else 0  # the monitors' steps between rows
+        # the validity monitor's checks between rows inside the compiled loop, if it is the only
+        # observer that asks for steps and can: then the loop goes row to row
+        self._vd = loop.NO_SAMPLING
+        in_loop = 0  # the validity monitor's sampling period when the loop does its checks
+        if sample and self.sample_in_loop and self.step_askers == [self.validity]:
+            vd = self.validity.loop_sampling(every // sample + 2)
+            if vd is not None:
+                self._vd, in_loop, sample = vd, sample, 0
         while state.step < self.n_steps:
             target = min((state.step // every + 1) * every, self.n_steps)
             if sample:
                 target = min(target, (state.step // sample + 1) * sample)
             state, stop = self._chunk(state, target - state.step)
-            if state.step < target and not stop:  # a step failed in the compiled loop: the recovery
+            recovered = state.step < target and not stop
+            if recovered:  # a step failed in the compiled loop: the recovery
                 new, iterations = self._advance(state)
                 state = dataclasses.replace(new, t=new.step * self.dt, newton_iterations=iterations)
                 stop = self.monitor.update(state, None)
             record = stop or state.step % self.every == 0 or state.step == self.n_steps
-            if record or every == 1 or (sample and state.step % sample == 0):
+            # a recovered step is not the loop's: the monitor checks it as a handed-out state
+            asked = sample if sample else (in_loop if recovered else 0)
+            if record or every == 1 or (asked and state.step % asked == 0):
                 yield state, (_row(self.model, self.projector, state) if record else None), stop
 
     def _chunk(self, state: State, n: int) -> tuple[State, bool]:
@@ -199,7 +217,11 @@ class FERun(Run):
         U, V, A = (np.array(a, dtype=float) for a in (state.U, state.V, state.A))
         out, flow = self._loop[-1], self._loop[5][11]
         flow[:2] = state.dissipated, state.work
-        loop.advance(n, state.step, self.dt, U, V, A, *self._loop)
+        vd = getattr(self, "_vd", loop.NO_SAMPLING)
+        loop.advance(n, state.step, self.dt, U, V, A, *self._loop, vd)
+        if vd[14][0]:  # the validity checks the loop made, before any state goes out
+            self.validity.take_records(vd[13][: vd[14][0]])
+            vd[14][0] = 0
         forcing.forget_time(self.model)
         done, status, total, largest, last = (int(v) for v in out)
         self.iterations += total
