@@ -56,12 +56,16 @@ class ValidityMonitor(Observer):
 
     Sampling: every output row, and in a finite-element run also every time step whose
     index is a multiple of ``every = max(1, ⌊sample_interval / dt⌋)`` (the same steps
-    after a restart): the monitor asks the runner for them (``step_interval``), which then
-    advances in compiled calls of ``every`` steps instead of one call per output row.  A
-    check is a compiled min-reduction over the quadrature points, 11-15 µs at 128
-    elements, and each extra compiled call about 17 µs, against about 220 µs per Newmark
-    step: checking every step would cost about 15 %, every 8th (20 ms at dt = 2.5 ms, the
-    default) about 2 %.  A vertical mode of period P sampled every Δ has its extreme
+    after a restart): the monitor asks the runner for them (``step_interval``).  With the
+    inextensible model the compiled time loop makes those checks itself
+    (:meth:`loop_sampling`, :meth:`take_records`: the same reduction on the same states);
+    otherwise the runner advances in compiled calls of ``every`` steps and hands each state
+    over.  A check is a compiled min-reduction over the quadrature points, 11-15 µs at 128
+    elements; a return to Python for it costs about 20 µs more.  Measured
+    (``scripts/bench_validity.py``, A/B against no monitor): within noise at the default
+    N = 128, dt = 2.5 ms (every 8th step); with dt = 10 ms (every 2nd step) +5–7 % at
+    N = 64 and +3 % at N = 512 inside the loop, against +18 % and +11 % with a return to
+    Python per check.  A vertical mode of period P sampled every Δ has its extreme
     curvature missed by at most ``1 − cos(π Δ/P)``: 1.2e-3 of the amplitude for mode 10
     (P = 1.26 s) at Δ = 20 ms, where output rows alone (0.1 s) could miss 3 %.
     ``sample_interval = 0`` checks every step (compiled calls of one step).  A modal run hands out
