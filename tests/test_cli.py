@@ -44,6 +44,9 @@ def test_run_writes_output_and_summarizes(tmp_path, capsys):
     (["run", TACOMA, "--set", "time.dt=abc"], "time.dt"),
     (["run", TACOMA, "-o", "/no/such/dir/x.h5"], "does not exist"),
     (["modes", TACOMA, "--set", "bridge.f=900"], "bridge.f"),
+    # a key with characters at which str.splitlines breaks (found by the fuzz test)
+    (["run", TACOMA, "--set", "load.0\x1e0=0"], "load.0\\x1e0"),
+    (["run", TACOMA, "--set", "mesh.ele\u2028ments=3"], "'ele\\u2028ments'"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, argv, fragment):
     code, stdout, stderr = run_cli(capsys, *argv)

@@ -19,6 +19,17 @@ class UsageError(Exception):
     """Bad input from the user: one line on stderr, exit status 2."""
 
 
+#: the characters at which ``str.splitlines`` breaks a line, as the escapes a message shows
+_LINE_BREAKS = str.maketrans({c: c.encode("unicode_escape").decode("ascii") for c in
+                              "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"})
+
+
+def one_line(text: str) -> str:
+    """``text`` on one line: its line-breaking characters (a key given on the command line may
+    hold any, e.g. ``\x1e``) written as escapes."""
+    return str(text).translate(_LINE_BREAKS)
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with its errors on one line (no usage block), exit status 2."""
 

@@ -15,7 +15,7 @@ import sys
 
 from .._version import __version__
 from . import export, run, stability, static, studies, thresholds
-from .common import EXIT_INTERRUPTED, EXIT_USAGE, Parser, UsageError
+from .common import EXIT_INTERRUPTED, EXIT_USAGE, Parser, UsageError, one_line
 
 __all__ = ["build_parser", "main", "GROUPS"]
 
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.handler(args)
     except UsageError as err:
-        print(f"femmelan {args.command}: error: {err}", file=sys.stderr)
+        print(f"femmelan {args.command}: error: {one_line(err)}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("femmelan: interrupted", file=sys.stderr)
