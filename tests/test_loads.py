@@ -271,7 +271,7 @@ def test_the_cables_pass_takes_the_torque_only_where_the_points_are_its_own():
     def terms(torque, cables_took_them):
         res, band = np.zeros(n), np.zeros((n, kd1))
         kernels.add_cable_terms(U, geo, H, ell, k_cable, res, band, np.zeros((2, n)), True, qp, P, torque)
-        loads_module.add_load_terms(U, data, res, band, True, qp, cables_took_them)
+        loads_module.add_load_terms(U, data, res, band, True, cables_took_them)
         return res, band
 
     (r0, b0), (r1, b1) = terms(np.zeros((0, qp.shape[1])), False), terms(data[10], True)

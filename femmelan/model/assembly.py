@@ -73,7 +73,7 @@ def add_nonlinear(U, slots, res, band, b, kc, with_band):
     if cables:
         kernels.add_cable_terms(U, geo, H, ell, k_cable, res, band, b, with_band, qp, P, slots[1][10])
     if slots[1][4].shape[0]:
-        loads.add_load_terms(U, slots[1], res, band, with_band, qp, cables)
+        loads.add_load_terms(U, slots[1], res, band, with_band, cables)
     fgeo, fH, fk = slots[2]
     if fH != 0.0 or fk != 0.0:
         kc[0] = fk
@@ -118,7 +118,7 @@ def add_nonlinear_discrete_gradient_tangent(U0, U1, U_mid, slots, scratch, band,
     if cables:
         kernels.add_cable_terms(U_mid, geo, H, ell, k_cable, scratch, band, b, True, qp, P, slots[1][10])
     if slots[1][4].shape[0]:
-        loads.add_load_terms(U_mid, slots[1], scratch, band, True, qp, cables)
+        loads.add_load_terms(U_mid, slots[1], scratch, band, True, cables)
     fgeo, fH, fk = slots[2]
     if fH != 0.0 or fk != 0.0:
         kc[0] = fk

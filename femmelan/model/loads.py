@@ -141,17 +141,17 @@ def make_fixed_points(data, table, moving) -> None:
                               i, k)
     count[0] = count[1] = k
     data[11][:] = 0.0
-    _add_w_vector(data, 0, k, data[8], data[11])
+    _add_w_vector(data, 0, k, data[8], data[11], True)
 
 
 @nb.njit(cache=True)
-def _add_w_vector(data, start, stop, weights, vectors):
-    """``vectors[load] += weights_j N_w(x_j)`` for the points ``start … stop``: the w vector of
-    each load (``vectors`` with one row; or its own row per load)."""
+def _add_w_vector(data, start, stop, weights, vectors, per_load):
+    """``Σ_j weights_j N_w(x_j)`` over the points ``start … stop`` added to ``vectors[load of j]``
+    (``per_load``: one row per load) or to ``vectors[0]`` (all into one vector)."""
     pos, points, ids = data[3], data[6], data[7]
     d = pos[0]
     for j in range(start, stop):
-        row = vectors[min(ids[j, 2], vectors.shape[0] - 1)]
+        row = vectors[ids[j, 2] if per_load else 0]
         W = weights[j]
         base = d * ids[j, 0]
         for c in range(4):
@@ -192,7 +192,7 @@ def set_loads_time(t, table, scale, moving, data, amps, vec):
             unit = data[11][i]
             for r in range(vec.size):
                 vec[r] += amps[i] * unit[r]
-    _add_w_vector(data, count[0], k, points[:, 0], vec.reshape((1, vec.size)))  # the moving ones' points
+    _add_w_vector(data, count[0], k, points[:, 0], vec.reshape((1, vec.size)), False)  # the moving ones' points
     if torque.shape[0]:
         torque[:, :] = 0.0
         for j in range(k):
@@ -209,13 +209,12 @@ def _theta(U, base, pos, points, j):
 
 
 @nb.njit(cache=True)
-def add_load_terms(U, data, res, band, with_band, qp, cables_took_them):
+def add_load_terms(U, data, res, band, with_band, cables_took_them):
     """Add the θ part of the loads at the time last set: ``res += −∫ p e cos θ N_θ`` and
     (if ``with_band``) ``band += ∫ p e sin θ N_θ N_θᵀ`` (upper band storage).  With
     ``cables_took_them`` the points on whole elements (``q ≥ 0``) are left out: the cables'
     pass has added them from the ``torque`` table.  Consecutive points of one element sum
-    into a local 4 × 4 matrix, added to the band once (``qp``: unused, kept for the slot's
-    call signature)."""
+    into a local 4 × 4 matrix, added to the band once."""
     pos, points, ids, count = data[3], data[6], data[7], data[9]
     kd = band.shape[1] - 1
     d = pos[0]
@@ -263,7 +262,8 @@ def _add_theta_block(Ke, base, pos, kd, band):
 @nb.njit(cache=True)
 def add_torque(U, data, out, qp, reuse):
     """``out += ∫ p e cos θ N_θ`` [N m]: the θ part of the load force ``f_L`` at the time last
-    set (``qp``, ``reuse``: as in :func:`add_load_terms`)."""
+    set; with ``reuse`` the points on whole elements take ``cos θ`` from ``qp``, the cables'
+    quadrature-point values at this ``U`` (n_el × n_q × ≥ 1)."""
     pos, points, ids, count = data[3], data[6], data[7], data[9]
     for j in range(count[1]):
         W = points[j, 0] * points[j, 1]
