@@ -170,9 +170,11 @@ def _stage(kind, p, ws, t, dt, U0, V0, A0, U, V, A, U_pred, rhs, mass, stiffness
 def sample_validity(U, t, vd):
     """The validity monitor's reduction of the state ``U`` at ``t`` [s] into the next row of
     the records ``vd[13]`` (t, then the 5 values of :func:`~femmelan.model.tension_kernels._extrema`),
-    lowering the per-element minima ``vd[11]`` (``vd``: :data:`NO_SAMPLING`'s layout)."""
+    lowering the per-element minima ``vd[11]`` (``vd``: :data:`NO_SAMPLING`'s layout).  The
+    count goes on past the records' capacity, so that the caller sees a short buffer."""
     records, count = vd[13], vd[14]
     c = count[0]
+    count[0] = c + 1
     if c >= records.shape[0]:
         return
     out = vd[12]
@@ -180,7 +182,6 @@ def sample_validity(U, t, vd):
     records[c, 0] = t
     for i in range(5):
         records[c, 1 + i] = out[i]
-    count[0] = c + 1
 
 
 @nb.njit(cache=True)

@@ -245,7 +245,7 @@ class Run:
     on_reject = None  # called with each Rejection (set by execute)
     every_step = True  # whether some observer wants every step (set by execute)
     sample_every = 0  # the smallest step_interval an observer asks for (0: none; set by execute)
-    step_askers: list = []  # the observers with a step_interval (set by execute)
+    step_askers: tuple = ()  # the observers with a step_interval (set by execute)
 
     def __init__(self, case: Case, **extra):
         self.case = case
@@ -287,7 +287,7 @@ class Run:
         # an observer with step_interval = k (after its start) sees at least every k-th step
         self.sample_every = min((int(k) for k in (getattr(obs, "step_interval", 0) for obs in others) if k > 0),
                                 default=0)
-        self.step_askers = [obs for obs in all_observers if getattr(obs, "step_interval", 0)]
+        self.step_askers = tuple(obs for obs in all_observers if getattr(obs, "step_interval", 0))
         if checkpoint is not None:
             self.resume(checkpoint)
             energy.restore(checkpoint.values)

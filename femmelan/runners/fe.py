@@ -178,7 +178,7 @@ class FERun(Run):
         # observer that asks for steps and can: then the loop goes row to row
         self._vd = loop.NO_SAMPLING
         in_loop = 0  # the validity monitor's sampling period when the loop does its checks
-        if sample and self.sample_in_loop and self.step_askers == [self.validity]:
+        if sample and self.sample_in_loop and self.step_askers == (self.validity,):
             vd = self.validity.loop_sampling(every // sample + 2)
             if vd is not None:
                 self._vd, in_loop, sample = vd, sample, 0
@@ -220,6 +220,8 @@ class FERun(Run):
         vd = getattr(self, "_vd", loop.NO_SAMPLING)
         loop.advance(n, state.step, self.dt, U, V, A, *self._loop, vd)
         if vd[14][0]:  # the validity checks the loop made, before any state goes out
+            if vd[14][0] > vd[13].shape[0]:
+                raise RuntimeError(f"validity records: {vd[14][0]} checks for {vd[13].shape[0]} rows")
             self.validity.take_records(vd[13][: vd[14][0]])
             vd[14][0] = 0
         forcing.forget_time(self.model)
