@@ -82,6 +82,7 @@ def test_readme_documents_every_key():
 
 @pytest.mark.parametrize("override,fragment", [
     ("time.gamma=0.3", "gamma"), ("time.beta=0.1", "beta"),
+    ("time.gamma=1.3407807929942597e+154", "beta"),  # its beta bound overflows to inf (found by the fuzz test)
     ("time.rho_inf=1.5", "rho_inf"), ("time.tol_increment=0", "tol_increment"),
 ])
 def test_scheme_parameters_checked_before_any_work(override, fragment):

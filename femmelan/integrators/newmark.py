@@ -68,7 +68,8 @@ class Newmark:
     def __post_init__(self):
         if not (math.isfinite(self.gamma) and self.gamma >= 0.5):
             raise ValueError(f"Newmark 'gamma' = {self.gamma!r} is not allowed: must be >= 0.5 (unconditional stability)")
-        if not (math.isfinite(self.beta) and self.beta >= 0.25 * (0.5 + self.gamma) ** 2 - 1e-15):
+        g = 0.5 + self.gamma  # a product, not ** 2: a huge gamma gives inf, not OverflowError
+        if not (math.isfinite(self.beta) and self.beta >= 0.25 * g * g - 1e-15):
             raise ValueError(f"Newmark 'beta' = {self.beta!r} is not allowed: must be >= (1/2 + gamma)^2 / 4")
 
     @property
