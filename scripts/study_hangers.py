@@ -14,7 +14,9 @@ hanger (time, place, side), first ``|θ| > π/2``, first ``T± <= 0``.  Results 
 
 ``thresholds``: ``femmelan threshold`` for mode 9 (scan 0.25..5 m, 20 points, tol 1 cm)
 with the inextensible hangers and elastic ones at k_h = 2e5, 2e6, 2e7 N/m² (the
-``--set`` keys of the command, on the process pool), into ``<out>/threshold_mode9.json``.
+``--set`` keys of the command, on the process pool), into ``<out>/threshold_mode9.json``;
+the variants ``*_240s`` (a 240 s horizon) and ``*_fine`` (N = 128, dt = 2.5 ms, scan
+1..2.5 m) measure how the thresholds depend on the horizon and the resolution.
 
 ``map``: ``femmelan stability-map`` of modes 1–10 (scan 0.25..10 m, 40 points, tol 1 cm:
 the grid of docs/thresholds.md's maps) with elastic hangers at each ``--stiffness`` [N/m²],
@@ -227,13 +229,21 @@ def thresholds(args) -> None:
     path = out / "threshold_mode9.json"
     done = json.loads(path.read_text()) if path.exists() else {}
     base = ["--set", f"mesh.elements={args.elements}", "--set", f"time.dt={args.dt}"]
-    variants = {"inextensible": [], **{f"elastic_{k}": ["--set", "hangers.model=elastic", "--set",
-                                                        f"hangers.stiffness={k}"] for k in ("2e5", "2e6", "2e7")}}
+    elastic = {k: ["--set", "hangers.model=elastic", "--set", f"hangers.stiffness={k}"] for k in ("2e5", "2e6", "2e7")}
+    long = ["--set", "time.t_end=240", "--set", "stability.horizon=240", "--no-slack"]
+    fine = ["--set", "mesh.elements=128", "--set", "time.dt=0.0025", "--no-slack"]
+    near = ["--range", "1:2.5", "--scan", "7"]  # the fine runs scan only around the N = 64 thresholds (1.69-1.76 m)
+    variants = {"inextensible": [], **{f"elastic_{k}": v for k, v in elastic.items()},
+                # the horizon and the resolution (what is left in docs/hangers.md): 240 s, and N = 128 / 2.5 ms
+                "inextensible_240s": long, "elastic_2e6_240s": [*long, *elastic["2e6"]],
+                "inextensible_fine": [*fine, *near], "elastic_2e6_fine": [*fine, *near, *elastic["2e6"]]}
     for name in args.variants.split(",") if args.variants else variants:
         if name in done:
             continue
-        cmd = [sys.executable, "-m", "femmelan", "threshold", str(TACOMA), "--mode", "9", "--range", "0.25:5",
-               "--scan", "20", "--tol", "0.01", "--workers", str(args.workers), "--json", *base, *variants[name]]
+        extra = variants[name]
+        scan = [] if "--range" in extra else ["--range", "0.25:5", "--scan", "20"]
+        cmd = [sys.executable, "-m", "femmelan", "threshold", str(TACOMA), "--mode", "9", *scan,
+               "--tol", "0.01", "--workers", str(args.workers), "--json", *base, *extra]
         print(" ".join(cmd[2:]), flush=True)
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
