@@ -130,8 +130,8 @@ def main() -> None:
     rows = n_steps // max(1, round(case.output.interval / case.time.dt))
     from femmelan.runners.fe import FERun
 
-    # with its checks inside the compiled loop (inextensible hangers) the monitor adds no calls
-    in_loop = FERun.sample_in_loop and not case.hangers.elastic
+    # with its checks inside the compiled loop (either hanger model) the monitor adds no calls
+    in_loop = FERun.sample_in_loop
     extra_calls = 0 if in_loop else max(0, n_steps // k - rows)
     fractions = [spent / wall for spent, (wall, _) in zip(TimedValidity.spent[1:], times["with"])]
     indirect = statistics.median(extra_calls * call / wall for wall, _ in times["with"])

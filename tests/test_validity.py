@@ -270,7 +270,8 @@ def test_checks_inside_the_compiled_loop_are_those_of_the_returns_to_python(tmp_
     return to Python per check); a run so made writes the same ``/validity`` rows and
     summary, bit for bit, as one that returns to Python for every check (``every`` = 2 steps
     at dt = 10 ms; slack hangers, a slack cable and an overturned deck within 12 s; the
-    criterion stops the second pair of runs), and the loop really made the checks."""
+    criterion stops the second pair of runs; the elastic hangers' own tensions in the third),
+    and the loop really made the checks."""
     import h5py
 
     from femmelan.runners.fe import FERun
@@ -278,7 +279,8 @@ def test_checks_inside_the_compiled_loop_are_those_of_the_returns_to_python(tmp_
     taken = []
     original = ValidityMonitor.take_records
     monkeypatch.setattr(ValidityMonitor, "take_records", lambda self, r: (taken.append(len(r)), original(self, r)))
-    for extra in ([], ["stability.stop_when_unstable=true"]):
+    elastic = ["hangers.model=elastic", "time.t_end=4.0"]  # slack hangers from 0.1 s, its own tensions
+    for extra in ([], ["stability.stop_when_unstable=true"], elastic):
         case = load_case(None, ["mesh.elements=32", "time.dt=0.01", "time.t_end=12.0", *extra])
         results = {}
         for in_loop in (True, False):
@@ -288,6 +290,7 @@ def test_checks_inside_the_compiled_loop_are_those_of_the_returns_to_python(tmp_
             assert (sum(taken) > 0) == in_loop
         a, b = results[True], results[False]
         assert a.validity == b.validity and a.validity["hangers_slack"] and a.steps == b.steps
+        assert a.validity["hanger_model"] == ("elastic" if extra is elastic else "inextensible")
         if not extra:
             assert a.validity["cables_slack"] and a.validity["overturned"] and a.validity["first_overturn_time"] > 10
         assert a.validity["sampled"].startswith("every 2 time steps")
@@ -295,7 +298,8 @@ def test_checks_inside_the_compiled_loop_are_those_of_the_returns_to_python(tmp_
             assert set(f["validity"]) == set(g["validity"]) and "hanger_ratio" in f["validity"]
             for name in f["validity"]:
                 assert f["validity"][name][()].tobytes() == g["validity"][name][()].tobytes(), name
-    assert a.stability["unstable"] and a.t_final < 12.0  # the criterion stopped the run
+        if extra and extra is not elastic:
+            assert a.stability["unstable"] and a.t_final < 12.0  # the criterion stopped the run
 
 
 # ------------------------------------------------------------------ thresholds report validity

@@ -26,6 +26,9 @@ import numba as nb
 import numpy as np
 
 from ..linalg import band_matvec_add
+from ..model.cable_kernels import free_cable_lengths
+from ..model.hanger_kernels import HangerGeometry, hanger_extrema
+from ..model.kernels import CableGeometry
 from ..model.tension_kernels import _extrema
 from . import forcing
 from .base import NewtonError, State
@@ -170,15 +173,24 @@ def _stage(kind, p, ws, t, dt, U0, V0, A0, U, V, A, U_pred, rhs, mass, stiffness
 def sample_validity(U, t, vd):
     """The validity monitor's reduction of the state ``U`` at ``t`` [s] into the next row of
     the records ``vd[13]`` (t, then the 5 values of :func:`~femmelan.model.tension_kernels._extrema`),
-    lowering the per-element minima ``vd[11]`` (``vd``: :data:`NO_SAMPLING`'s layout).  The
-    count goes on past the records' capacity, so that the caller sees a short buffer."""
+    lowering the per-element minima ``vd[11]`` (``vd``: :data:`NO_SAMPLING`'s layout).  With
+    the elastic hangers (``vd[22]``) the values are that model's own tensions: ``h± = k_h [e±]⁺``
+    (:func:`~femmelan.model.hanger_kernels.hanger_extrema`) and ``min T± = H min ξ + kc min Γ±``
+    (``vd[19] = H min ξ``, ``vd[20] = kc``), as ``ValidityMonitor`` computes them.  The count
+    goes on past the records' capacity, so that the caller sees a short buffer."""
     records, count = vd[13], vd[14]
     c = count[0]
     count[0] = c + 1
     if c >= records.shape[0]:
         return
     out = vd[12]
-    _extrema(U, vd[0], vd[1], vd[2], vd[3], vd[4], vd[5], vd[6], vd[7], vd[8], vd[9], vd[10], vd[11], out)
+    if vd[22]:
+        hx = vd[21]
+        hanger_extrema(U, vd[16], vd[17], vd[9], vd[11], hx)
+        gp, gm = free_cable_lengths(U, vd[18])
+        out[0], out[1], out[2], out[3], out[4] = hx[0], hx[1], hx[2], vd[19] + vd[20] * min(gp, gm), hx[3]
+    else:
+        _extrema(U, vd[0], vd[1], vd[2], vd[3], vd[4], vd[5], vd[6], vd[7], vd[8], vd[9], vd[10], vd[11], out)
     records[c, 0] = t
     for i in range(5):
         records[c, 1 + i] = out[i]
@@ -249,20 +261,34 @@ def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, f
     out[0], out[1], out[2], out[3], out[4] = n, CONVERGED, total, largest, largest if n == 0 else its_step
 
 
-def validity_sampling(geo, coefficients, inv_q, ws, element_min, every: int, capacity: int) -> tuple:
+def validity_sampling(geo, coefficients, inv_q, ws, element_min, every: int, capacity: int,
+                      elastic: tuple | None = None) -> tuple:
     """The ``vd`` argument of :func:`advance`: the validity monitor's tables (``geo`` its
     :class:`~femmelan.monitors.tensions.PointTables`, ``coefficients`` ``(H, ℓ, kc, c₂)``,
     ``inv_q``, workspace, per-element minima), an output buffer, ``capacity`` record rows,
-    their count and the sampling period ``every`` [steps] (0: none)."""
+    their count and the sampling period ``every`` [steps] (0: none); then ``elastic``, the
+    elastic-hanger model's ``(hanger geometry, ℓ [m], free-cable geometry, H min ξ [N], kc [N/m])``
+    (None: the inextensible model's tensions of MODEL.md §7), a buffer and the flag."""
+    hanger, ell, cables, h_xi, kc = _NO_ELASTIC if elastic is None else elastic
     return (*geo, *(float(c) for c in coefficients), float(inv_q), ws, element_min, np.empty(5),
-            np.zeros((capacity, 6)), np.zeros(1, dtype=np.int64), int(every))
+            np.zeros((capacity, 6)), np.zeros(1, dtype=np.int64), int(every),
+            hanger, float(ell), cables, float(h_xi), float(kc), np.empty(4), elastic is not None)
 
 
+def _empty_geometry(kind, n_pos: int):
+    """A geometry of ``kind`` with no elements (the same array types: one compiled loop)."""
+    arrays = {"N": np.zeros((1, 4)), "N_s": np.zeros((1, 4)), "weights": np.zeros(1), "h": np.zeros(0),
+              "yp": np.zeros((0, 1)), "xi": np.zeros((0, 1)), "k": np.zeros((0, 1)), "delta0": np.zeros((0, 1)),
+              "pos": np.zeros(n_pos, dtype=np.int64)}
+    return kind(*(arrays[name] for name in kind._fields))
+
+
+#: the elastic part of :func:`validity_sampling` for the inextensible model
+_NO_ELASTIC = (_empty_geometry(HangerGeometry, 17), 0.0, _empty_geometry(CableGeometry, 9), 0.0, 0.0)
 #: :func:`advance`'s ``vd`` for no sampling inside the loop
 NO_SAMPLING = validity_sampling((np.zeros((1, 1, 5, 4)), np.zeros((1, 1)), np.zeros((0, 1)), np.zeros((0, 1)),
                                  np.zeros(9, dtype=np.int64)), (0.0, 0.0, 0.0, 0.0), 0.0, np.zeros((0, 1, 7)),
                                 np.zeros(0), 0, 0)
-
 
 def pack_params(*values: float) -> np.ndarray:
     """A stage's parameter vector (:func:`predict`): ``values`` zero-padded to 6 numbers."""

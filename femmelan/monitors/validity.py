@@ -56,11 +56,11 @@ class ValidityMonitor(Observer):
 
     Sampling: every output row, and in a finite-element run also every time step whose
     index is a multiple of ``every = max(1, ⌊sample_interval / dt⌋)`` (the same steps
-    after a restart): the monitor asks the runner for them (``step_interval``).  With the
-    inextensible model the compiled time loop makes those checks itself
+    after a restart): the monitor asks the runner for them (``step_interval``).  The
+    compiled time loop makes those checks itself, for either hanger model
     (:meth:`loop_sampling`, :meth:`take_records`: the same reduction on the same states);
-    otherwise the runner advances in compiled calls of ``every`` steps and hands each state
-    over.  A check is a compiled min-reduction over the quadrature points, 11-15 µs at 128
+    where other observers ask for steps too, the runner advances in compiled calls of
+    ``every`` steps and hands each state over.  A check is a compiled min-reduction over the quadrature points, 11-15 µs at 128
     elements; a return to Python for it costs about 20 µs more.  Measured
     (``scripts/bench_validity.py``, A/B against no monitor): within noise at the default
     N = 128, dt = 2.5 ms (every 8th step); with dt = 10 ms (every 2nd step) +5–7 % at
@@ -112,16 +112,19 @@ class ValidityMonitor(Observer):
     # ----- the stream -----
     def loop_sampling(self, capacity: int) -> tuple | None:
         """The compiled time loop's ``vd`` (:func:`~femmelan.integrators.loop.validity_sampling`)
-        with room for ``capacity`` samples, if this monitor's checks between output rows can
-        run inside the loop (the inextensible-hanger model; the elastic one's cable tensions
-        are not compiled into it), else None.  The runner then hands its records to
-        :meth:`take_records` before each state it hands out."""
-        if not self.applicable or self.elastic:
+        with room for ``capacity`` samples (for either hanger model: the checks between
+        output rows run inside the loop), None for a model without cables.  The runner then
+        hands its records to :meth:`take_records` before each state it hands out."""
+        if not self.applicable:
             return None
         from ..integrators.loop import validity_sampling
 
+        elastic = None
+        if self.elastic:  # the model's own tensions, as _elastic_extrema
+            (cables, H, kc), (hangers, ell) = self.model.slot("free_cables"), self.model.slot("hangers")
+            elastic = (hangers, ell, cables, H * cables.xi.min(), kc)
         return validity_sampling(self.geo, self.coefficients, self.inv_q, self._ws, self._element_min, self.every,
-                                 capacity)
+                                 capacity, elastic)
 
     def take_records(self, records: np.ndarray) -> None:
         """The checks the compiled loop made (rows ``t, min h±/q, point, side, min T±, max |θ|``;
