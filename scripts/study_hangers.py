@@ -3,6 +3,7 @@
     python scripts/study_hangers.py tacoma [--variants base,fine,...] [--out docs/hangers]
     python scripts/study_hangers.py thresholds [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py map [--stiffness 2e6,2e5] [--workers 2] [--elements 64] [--dt 0.005]
+    python scripts/study_hangers.py horizon [--t-end 480] [--workers 2]
 
 ``tacoma``: mode 9 at 3.87 m over 120 s (cases/tacoma.toml) with the inextensible hangers
 and with elastic ones (MODEL.md §8; uniform k_h = 2e6 N/m², its ÷10 and ×10, the
@@ -22,6 +23,10 @@ the variants ``*_240s`` (a 240 s horizon) and ``*_fine`` (N = 128, dt = 2.5 ms, 
 the grid of docs/thresholds.md's maps) with elastic hangers at each ``--stiffness`` [N/m²],
 into ``<out>/map_elastic_<k>.json``, and the figure ``map_elastic.png`` beside the
 inextensible FE map of ``docs/thresholds/fe.json`` (same N and dt).
+
+``horizon``: single mode-9 runs of 480 s (k_h = 2e6 N/m² and inextensible) that go on past
+the onset, at amplitudes around the thresholds: the tenfold time of each watched torsional
+mode, into ``<out>/horizon_mode9.json``.
 """
 
 from __future__ import annotations
@@ -236,7 +241,11 @@ def thresholds(args) -> None:
     variants = {"inextensible": [], **{f"elastic_{k}": v for k, v in elastic.items()},
                 # the horizon and the resolution (what is left in docs/hangers.md): 240 s, and N = 128 / 2.5 ms
                 "inextensible_240s": long, "elastic_2e6_240s": [*long, *elastic["2e6"]],
-                "inextensible_fine": [*fine, *near], "elastic_2e6_fine": [*fine, *near, *elastic["2e6"]]}
+                "inextensible_fine": [*fine, *near], "elastic_2e6_fine": [*fine, *near, *elastic["2e6"]],
+                "elastic_2e7_240s": [*long, *elastic["2e7"]],
+                # 480 s: at most the 240 s threshold (1.21 m), so the scan stops at 1.25 m
+                "elastic_2e6_480s": ["--set", "time.t_end=480", "--set", "stability.horizon=480", "--no-slack",
+                                     "--range", "0.25:1.25", "--scan", "5", *elastic["2e6"]]}
     for name in args.variants.split(",") if args.variants else variants:
         if name in done:
             continue
@@ -253,6 +262,45 @@ def thresholds(args) -> None:
         done[name] = result
         path.write_text(json.dumps(done, indent=1) + "\n")
         print(f"{name}: a_th = {result.get('threshold')} m, {result['wall_time']:.0f} s", flush=True)
+
+
+def _horizon_run(job: tuple[str, float, float, int, float]) -> dict:
+    """One mode-9 run of ``t_end`` [s] at amplitude ``a`` [m] that does not stop at the onset:
+    the tenfold times of the watched torsional modes over the whole horizon."""
+    model, a, t_end, elements, dt = job
+    sets = [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}", f"stability.horizon={t_end}",
+            "stability.stop_when_unstable=false", "output.interval=1.0", f"initial.amplitude={a}",
+            *(["hangers.model=elastic"] if model == "elastic" else [])]
+    t0 = time.perf_counter()
+    try:
+        result, error = simulate(load_case(TACOMA, sets)), None
+    except SimulationError as err:
+        result, error = err.result, str(err)
+    st = result.stability
+    onsets = [v for v in st["onset"] if v is not None]
+    return {"model": model, "amplitude": a, "t_end": t_end, "t_final": result.t_final, "error": error,
+            "onset": st["onset"], "first_onset": min(onsets) if onsets else None, "growth": st["growth"],
+            "cables_slack": result.validity.get("cables_slack"), "max_abs_theta": result.validity.get("max_abs_theta"),
+            "wall_time": time.perf_counter() - t0}
+
+
+def horizon(args) -> None:
+    """Mode-9 runs over a long horizon (``--t-end``, default 480 s here) at the amplitudes
+    around the 120 s and 240 s elastic thresholds, both hanger models, into ``<out>/horizon_mode9.json``."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "horizon_mode9.json"
+    t_end = args.t_end if args.t_end != 120.0 else 480.0
+    jobs = [("elastic", a, t_end, args.elements, args.dt) for a in (0.75, 1.0, 1.1, 1.2, 1.25, 1.5, 1.75)]
+    jobs += [("inextensible", a, t_end, args.elements, args.dt) for a in (1.0, 1.25, 1.5, 1.6, 1.7)]
+    with ProcessPoolExecutor(args.workers) as pool:
+        rows = []
+        for row in pool.map(_horizon_run, jobs):
+            rows.append(row)
+            print(json.dumps({k: v for k, v in row.items() if k not in ("growth",)}), flush=True)
+            path.write_text(to_json({"elements": args.elements, "dt": args.dt, "runs": rows}) + "\n")
 
 
 def stability_maps(args) -> None:
@@ -312,7 +360,7 @@ def map_figure(out: Path) -> None:
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("part", choices=("tacoma", "thresholds", "map", "figures"))
+    p.add_argument("part", choices=("tacoma", "thresholds", "map", "figures", "horizon"))
     p.add_argument("--stiffness", default="2e6,2e5", help="hanger stiffnesses [N/m²] of the map part")
     p.add_argument("--variants", default=None)
     p.add_argument("--out", default=str(ROOT / "docs" / "hangers"))
@@ -326,6 +374,8 @@ def main():
         tacoma(args)
     elif args.part == "map":
         stability_maps(args)
+    elif args.part == "horizon":
+        horizon(args)
     elif args.part == "figures":
         figures(Path(args.out), json.loads((Path(args.out) / "tacoma.json").read_text()))
     else:
