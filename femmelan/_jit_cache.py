@@ -10,6 +10,7 @@ of all of femmelan's sources: any change compiles afresh.  An explicit
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 from pathlib import Path
@@ -26,8 +27,15 @@ def source_hash(package_dir: Path) -> str:
     return digest.hexdigest()[:16]
 
 
+@functools.lru_cache(maxsize=1)
+def femmelan_hash() -> str:
+    """:func:`source_hash` of femmelan itself, once per process (the cache directory at
+    import and every result file's provenance; ~30 ms each)."""
+    return source_hash(Path(__file__).parent)
+
+
 def configure() -> None:
     if os.environ.get("NUMBA_CACHE_DIR"):
         return
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "femmelan"
-    numba.config.CACHE_DIR = str(base / f"numba-{source_hash(Path(__file__).parent)}")
+    numba.config.CACHE_DIR = str(base / f"numba-{femmelan_hash()}")

@@ -7,6 +7,7 @@ import datetime
 import importlib.metadata
 import json
 import platform
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +39,12 @@ def now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
 
 
-def _version(distribution: str) -> str:
+def _version(distribution: str, module: str) -> str:
+    """The version of an imported ``module`` (its ``__version__``), else of the installed
+    ``distribution`` (package metadata: ~8 ms each, a tenth of a short run's output cost)."""
+    found = getattr(sys.modules.get(module), "__version__", None)
+    if isinstance(found, str):
+        return found
     try:
         return importlib.metadata.version(distribution)
     except importlib.metadata.PackageNotFoundError:
@@ -48,15 +54,16 @@ def _version(distribution: str) -> str:
 def _source_hash() -> str:
     from .. import _jit_cache
 
-    return _jit_cache.source_hash(Path(__file__).resolve().parents[1])
+    return _jit_cache.femmelan_hash()
 
 
 def versions() -> dict[str, str]:
     """Versions of the software that wrote the file (root attributes ``<name>_version``),
     and ``femmelan_source_hash``: a hash of every femmelan source file (an edited
     checkout with the same version number has another hash)."""
-    names = {"numpy": "numpy", "scipy": "scipy", "scikit_fem": "scikit-fem", "h5py": "h5py", "numba": "numba"}
-    found = {f"{key}_version": _version(dist) for key, dist in names.items()}
+    names = {"numpy": ("numpy", "numpy"), "scipy": ("scipy", "scipy"), "scikit_fem": ("scikit-fem", "skfem"),
+             "h5py": ("h5py", "h5py"), "numba": ("numba", "numba")}
+    found = {f"{key}_version": _version(*names[key]) for key in names}
     found["hdf5_version"] = h5py.version.hdf5_version
     found["python_version"] = platform.python_version()
     found["femmelan_version"] = __version__

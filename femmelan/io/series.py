@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import h5py
 import numpy as np
@@ -31,7 +31,12 @@ class Series:
     """One per-row dataset: its path, the shape of one row, dtype, units and value getter;
     chunks of whole rows, about :data:`CHUNK_BYTES`, or one row each (``row_chunks``: the
     state a restart reads, so that its checksum covers that row alone), with Fletcher-32
-    checksums."""
+    checksums.
+
+    ``block``: the values of a block of rows at once, (rows, *shape), from the rows alone
+    (the writer computes them when it writes the block); None for a value that must be
+    taken when its row is handed out (an observer's running state: ``/validity``,
+    ``/checkpoint``), which ``value`` then gives."""
 
     path: str
     shape: tuple[int, ...]
@@ -40,6 +45,7 @@ class Series:
     value: Callable[[Row], Any]
     row_chunks: bool = False
     attrs: tuple[tuple[str, Any], ...] = ()
+    block: Callable[[Sequence[Row]], np.ndarray] | None = None
 
     def create(self, f: h5py.File) -> h5py.Dataset:
         row_bytes = np.dtype(self.dtype).itemsize * math.prod(self.shape)
@@ -63,7 +69,8 @@ def append_rows(ds: h5py.Dataset, rows: np.ndarray) -> None:
 
 
 class _RowValues:
-    """Derived per-row arrays (nodal fields, ribbon) computed once per row."""
+    """Derived arrays (nodal fields, ribbon) of one row, or of a block of rows at once (the
+    same arithmetic, array by array), computed once per row or block."""
 
     def __init__(self, run: RunInfo):
         space = run.model.space
@@ -71,25 +78,39 @@ class _RowValues:
         self.x = np.asarray(space.nodes, dtype=float)
         self.fields = _fields_of(space)
         self.dofs = {name: space.dofs(dof) for name, (_, dof, _) in self.fields.items()}
-        self._row: Row | None = None
+        self._rows = None
         self._cache: dict[str, np.ndarray] = {}
 
     def field(self, row: Row, name: str) -> np.ndarray:
         return np.asarray(getattr(row, self.fields[name][0]))[self.dofs[name]]
 
-    def ribbon(self, row: Row) -> dict[str, np.ndarray]:
-        """Ribbon points (2n, 3) and point data (2n,) of one row."""
-        if self._row is not row:
-            w, theta = self.field(row, "w"), self.field(row, "theta")
+    def fields_of(self, rows: Sequence[Row], name: str) -> np.ndarray:
+        """The nodal field ``name`` of each row, (rows, n)."""
+        return self._block(rows)[name]
+
+    def ribbon(self, rows: Sequence[Row]) -> dict[str, np.ndarray]:
+        """Ribbon points (rows, 2n, 3) and point data (rows, 2n) of a block of rows."""
+        return self._block(rows)
+
+    def _block(self, rows: Sequence[Row]) -> dict[str, np.ndarray]:
+        if self._rows is not rows:
+            states = {name: np.stack([np.asarray(r.U if name == "U" else r.V) for r in rows]) for name in ("U", "V")}
+            cache = {name: states[what][:, self.dofs[name]] for name, (what, _, _) in self.fields.items()}
+            w, theta = cache["w"], cache["theta"]
             plus, minus = _xdmf.edge_deflections(w, theta, self.ell)
-            self._cache = {
+            cache.update({
                 _xdmf.POINTS: _xdmf.ribbon_points(self.x, w, theta, self.ell),
-                _xdmf.ATTRIBUTES["w"]: np.concatenate([w, w]),
-                _xdmf.ATTRIBUTES["theta"]: np.concatenate([theta, theta]),
-                _xdmf.ATTRIBUTES["deflection"]: np.concatenate([plus, minus]),
-            }
-            self._row = row
+                _xdmf.ATTRIBUTES["w"]: np.concatenate([w, w], axis=1),
+                _xdmf.ATTRIBUTES["theta"]: np.concatenate([theta, theta], axis=1),
+                _xdmf.ATTRIBUTES["deflection"]: np.concatenate([plus, minus], axis=1),
+            })
+            self._cache, self._rows = cache, rows
         return self._cache
+
+
+def _stacked(get: Callable[[Row], Any]) -> Callable[[Sequence[Row]], np.ndarray]:
+    """A :attr:`Series.block` that stacks one value per row."""
+    return lambda rows: np.stack([np.asarray(get(r)) for r in rows])
 
 
 def _fields_of(space) -> dict[str, tuple[str, str, str]]:
@@ -134,24 +155,32 @@ def series_of(run: RunInfo, fields: bool, xdmf: bool,
     f64 = np.float64
     layout = (("dof_names", _dof_names(space)),)
     nan = np.full(n_dofs, math.nan)
+    nan_A = lambda r: r.A if r.A is not None else nan  # noqa: E731
     series = [
-        Series("/state/U", (n_dofs,), f64, "m, -, rad, rad/m per node", lambda r: r.U, True, layout),
-        Series("/state/V", (n_dofs,), f64, "m/s, 1/s, rad/s, rad/(m s) per node", lambda r: r.V, True, layout),
-        Series("/state/A", (n_dofs,), f64, "m/s^2, 1/s^2, rad/s^2, rad/(m s^2) per node",
-                lambda r: r.A if r.A is not None else nan, True, layout),
-        Series("/modal/w", (projector.modes_w,), f64, "m", lambda r: r.w_modal),
-        Series("/modal/theta", (projector.modes_theta,), f64, "rad", lambda r: r.theta_modal),
+        Series("/state/U", (n_dofs,), f64, "m, -, rad, rad/m per node", lambda r: r.U, True, layout,
+               _stacked(lambda r: r.U)),
+        Series("/state/V", (n_dofs,), f64, "m/s, 1/s, rad/s, rad/(m s) per node", lambda r: r.V, True, layout,
+               _stacked(lambda r: r.V)),
+        Series("/state/A", (n_dofs,), f64, "m/s^2, 1/s^2, rad/s^2, rad/(m s^2) per node", nan_A, True, layout,
+               _stacked(nan_A)),
+        Series("/modal/w", (projector.modes_w,), f64, "m", lambda r: r.w_modal, block=_stacked(lambda r: r.w_modal)),
+        Series("/modal/theta", (projector.modes_theta,), f64, "rad", lambda r: r.theta_modal,
+               block=_stacked(lambda r: r.theta_modal)),
     ]
-    series += [Series(f"/energy/{term}", (), f64, "J", lambda r, term=term: r.energy[term])
-               for term in (*_energy_terms(run.model), "total", *FLOW_TERMS)]
+    for term in (*_energy_terms(run.model), "total", *FLOW_TERMS):
+        get = lambda r, term=term: r.energy[term]  # noqa: E731
+        series.append(Series(f"/energy/{term}", (), f64, "J", get, block=_stacked(get)))
     if fields:
-        series += [Series(f"/fields/{name}", (n,), f64, units, lambda r, name=name: values.field(r, name))
+        series += [Series(f"/fields/{name}", (n,), f64, units, lambda r, name=name: values.field(r, name),
+                          block=lambda rows, name=name: values.fields_of(rows, name))
                    for name, (_, _, units) in values.fields.items()]
     if xdmf:
-        series.append(Series(_xdmf.POINTS, (2 * n, 3), f64, "m", lambda r: values.ribbon(r)[_xdmf.POINTS]))
-        units = {"w": "m", "theta": "rad", "deflection": "m"}
-        series += [Series(path, (2 * n,), f64, units[name], lambda r, path=path: values.ribbon(r)[path])
-                   for name, path in _xdmf.ATTRIBUTES.items()]
+        units = {_xdmf.POINTS: "m", **{path: {"w": "m", "theta": "rad", "deflection": "m"}[name]
+                                       for name, path in _xdmf.ATTRIBUTES.items()}}
+        series += [Series(path, (2 * n, 3) if path == _xdmf.POINTS else (2 * n,), f64, unit,
+                          lambda r, path=path: values.ribbon([r])[path][0],
+                          block=lambda rows, path=path: values.ribbon(rows)[path])
+                   for path, unit in units.items()]
     for source in row_data:
         series += [Series(path, shape, dtype, units, lambda r, path=path, source=source: source.row_values()[path])
                    for path, (shape, dtype, units) in source.row_columns().items()]
@@ -161,6 +190,6 @@ def series_of(run: RunInfo, fields: bool, xdmf: bool,
             value = np.asarray(value)
             series.append(Series(f"/checkpoint/{name}", value.shape, value.dtype, CHECKPOINT_UNITS.get(name, "-"),
                                   lambda r, name=name: cp.get(r, name)))
-    series += [Series("/step", (), np.int64, "-", lambda r: r.step),
-               Series("/time", (), f64, "s", lambda r: r.t)]
+    series += [Series("/step", (), np.int64, "-", lambda r: r.step, block=_stacked(lambda r: r.step)),
+               Series("/time", (), f64, "s", lambda r: r.t, block=_stacked(lambda r: r.t))]
     return series

@@ -48,6 +48,11 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["HDF5Writer"]
 
+def _kept(value):
+    """A value taken when its row is handed out: arrays copied (an observer may reuse them)."""
+    return value.copy() if isinstance(value, np.ndarray) else value
+
+
 def _exists(path: Path) -> OutputExistsError:
     return OutputExistsError(f"output file '{path}' already exists; pass --force (overwrite=True) to replace it")
 
@@ -94,11 +99,12 @@ class HDF5Writer(Observer):
         self.row_data: list = []
         self._file: h5py.File | None = None
         self._series: list[tuple[Series, h5py.Dataset]] = []
+        self._now_only: list[Series] = []  # the series whose values are taken at update
         self._rejections: dict[str, h5py.Dataset] = {}
         self._index: _xdmf.XdmfIndex | None = None
         self.n_rows = 0
         self.flush_interval = float(flush_interval)
-        self._pending: list[list] = []  # buffered rows: the values of every series
+        self._pending: list[tuple[Row, list]] = []  # buffered rows and the values taken at their update
         self._last_flush = -math.inf  # the first row goes to disk at once
 
     def _refuse_existing(self) -> None:
@@ -131,6 +137,7 @@ class HDF5Writer(Observer):
             self._write_static(f, run)
             layout = series_of(run, self.fields, self.xdmf, self.checkpoint, self.row_data)
             self._series = [(s, s.create(f)) for s in layout]
+            self._now_only = [s for s in layout if s.block is None]
             for group, n_modes in (("w", run.projector.modes_w), ("theta", run.projector.modes_theta)):
                 f["modal"][group].attrs["k"] = np.arange(1, n_modes + 1, dtype=np.int64)
             self._create_rejections(f)
@@ -206,27 +213,41 @@ class HDF5Writer(Observer):
             f.close()
             raise
         self._file, self._series, self.n_rows = f, series, rows
+        self._now_only = [s for s, _ in series if s.block is None]
         if self.xdmf:
             self._index = _xdmf.XdmfIndex(self.xdmf_path, self.path.name, run.model.space.n_nodes)
             self._index.extend(times)
         logger.info("continuing %s after row %d (step %d)", self.path, cp.row, cp.step)
 
     def update(self, state, row: Row | None) -> bool:
-        """Buffer ``row`` (if any); write the buffer when ``flush_interval`` has passed."""
+        """Buffer ``row`` (if any: a copy of its arrays, and the values observers hold only
+        now); write the buffer when ``flush_interval`` has passed."""
         if row is not None and self._file is not None:
-            self._pending.append([np.array(series.value(row), dtype=series.dtype) for series, _ in self._series])
+            kept = Row(row.t, row.step, np.array(row.U, dtype=float), np.array(row.V, dtype=float),
+                       np.array(row.w_modal), np.array(row.theta_modal), dict(row.energy),
+                       None if row.A is None else np.array(row.A, dtype=float))
+            now_only = [_kept(s.value(row)) for s in self._now_only]
+            self._pending.append((kept, now_only))
             if time.monotonic() - self._last_flush >= self.flush_interval:
                 self.flush()
         return False
 
     def flush(self) -> None:
-        """Write the buffered rows (``/time`` last), flush the file, rewrite the XDMF index."""
+        """Write the buffered rows (each dataset's block at once, ``/time`` last), flush the
+        file, rewrite the XDMF index."""
         if self._file is None:
             return
         if self._pending:
-            for i, (_, ds) in enumerate(self._series):
-                append_rows(ds, np.stack([values[i] for values in self._pending]))
-            times = [float(values[-1]) for values in self._pending]  # /time is the last series
+            rows = [kept for kept, _ in self._pending]
+            k = 0  # the next value taken at update time
+            for series, ds in self._series:
+                if series.block is not None:
+                    block = series.block(rows)
+                else:
+                    block = np.stack([np.asarray(now_only[k], dtype=series.dtype) for _, now_only in self._pending])
+                    k += 1
+                append_rows(ds, block)
+            times = [float(r.t) for r in rows]
             self.n_rows += len(self._pending)
             self._pending = []
             self._file.flush()

@@ -58,10 +58,12 @@ def ribbon_cells(n_elements: int) -> np.ndarray:
 
 
 def ribbon_points(x: np.ndarray, w: np.ndarray, theta: np.ndarray, ell: float) -> np.ndarray:
-    """Ribbon coordinates (2n, 3) [m] for nodes ``x`` [m], ``w`` [m, down] and ``theta`` [rad]."""
+    """Ribbon coordinates (..., 2n, 3) [m] for nodes ``x`` (n,) [m], ``w`` [m, down] and
+    ``theta`` [rad] of shape (..., n) (one row, or a block of rows)."""
     plus, minus = edge_deflections(w, theta, ell)
-    y = np.full_like(x, ell)
-    return np.concatenate([np.stack([x, y, -plus], axis=1), np.stack([x, -y, -minus], axis=1)])
+    x = np.broadcast_to(x, plus.shape)
+    y = np.full(plus.shape, ell)
+    return np.concatenate([np.stack([x, y, -plus], axis=-1), np.stack([x, -y, -minus], axis=-1)], axis=-2)
 
 
 def _hdf_item(h5_name: str, dataset: str, dims: str, number_type: str = "Float", precision: int = 8) -> str:
@@ -81,7 +83,7 @@ def _slab(h5_name: str, dataset: str, start: Sequence, count: Sequence, full: Se
             f'{_hdf_item(h5_name, dataset, " ".join(map(str, full)), number_type)}</DataItem>')
 
 
-def _row_slab(h5_name: str, dataset: str, row: int, shape: Sequence[int]) -> str:
+def _row_slab(h5_name: str, dataset: str, row, shape: Sequence[int]) -> str:
     """HyperSlab DataItem selecting row ``row`` of a dataset of shape (rows, *shape), as ``shape``."""
     return _slab(h5_name, dataset, (row,) + (0,) * len(shape), (1, *shape), (_ROWS, *shape), shape=shape)
 
@@ -104,23 +106,31 @@ class XdmfIndex:
         self._n_rows = 0
         # the grids' text, split where the current row count goes (one join per write)
         self._pieces: list[str] = [""]
+        self._text: str | None = None  # one grid's text, made once
 
     @property
     def n_rows(self) -> int:
         return self._n_rows
 
     def _grid(self, row: int, t: float) -> str:
+        """The grid of HDF5 row ``row`` at ``t`` [s]: :meth:`_template` with the two filled in."""
+        if self._text is None:
+            self._text = self._template()
+        return self._text.replace("\0R6\0", f"{row:06d}").replace("\0R\0", str(row)).replace("\0T\0", repr(float(t)))
+
+    def _template(self) -> str:
+        """The text of one grid with marks for its row and time, NUL-delimited (no file name holds a NUL)."""
         # The topology is a HyperSlab (of all cells) on purpose.  With a plain topology
         # DataItem, VTK's XDMF reader (ParaView's "XDMF Reader") tries to cache the mesh by
         # the text of the geometry's DataItem, finds none in a HyperSlab and logs the error
         # "Cannot find DataItem element in geometry xml" at every time step (the data are
         # still right); a HyperSlab topology turns that cache off silently.
-        n, h5 = self.n_points, self.h5_name
+        n, h5, row = self.n_points, self.h5_name, "\0R\0"
         attributes = "".join(
             f'<Attribute Name="{name}" AttributeType="Scalar" Center="Node">'
             f'{_row_slab(h5, dataset, row, (n,))}</Attribute>'
             for name, dataset in ATTRIBUTES.items())
-        return (f'<Grid Name="deck_{row:06d}" GridType="Uniform"><Time Value="{float(t)!r}"/>'
+        return (f'<Grid Name="deck_\0R6\0" GridType="Uniform"><Time Value="\0T\0"/>'
                 f'<Topology TopologyType="Quadrilateral" NumberOfElements="{self.n_cells}" NodesPerElement="4">'
                 f'{_slab(h5, CELLS, (0, 0), (self.n_cells, 4), (self.n_cells, 4), "Int")}</Topology>'
                 f'<Geometry GeometryType="XYZ">{_row_slab(h5, POINTS, row, (n, 3))}</Geometry>'
