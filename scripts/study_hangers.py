@@ -3,7 +3,7 @@
     python scripts/study_hangers.py tacoma [--variants base,fine,...] [--out docs/hangers]
     python scripts/study_hangers.py thresholds [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py map [--stiffness 2e6,2e5] [--workers 2] [--elements 64] [--dt 0.005]
-    python scripts/study_hangers.py horizon [--t-end 480] [--workers 2]
+    python scripts/study_hangers.py horizon [--t-end 480] [--workers 2] [--variants checks]
 
 ``tacoma``: mode 9 at 3.87 m over 120 s (cases/tacoma.toml) with the inextensible hangers
 and with elastic ones (MODEL.md §8; uniform k_h = 2e6 N/m², its ÷10 and ×10, the
@@ -26,7 +26,9 @@ inextensible FE map of ``docs/thresholds/fe.json`` (same N and dt).
 
 ``horizon``: single mode-9 runs of 480 s (k_h = 2e6 N/m² and inextensible) that go on past
 the onset, at amplitudes around the thresholds: the tenfold time of each watched torsional
-mode, into ``<out>/horizon_mode9.json``.
+mode, into ``<out>/horizon_mode9.json``; ``--variants checks``: the elastic run at 1 m again
+with dt = 2.5 ms, with the discrete gradient, and at N = 128 / dt = 2.5 ms
+(``horizon_checks.json``).
 """
 
 from __future__ import annotations
@@ -267,10 +269,10 @@ def thresholds(args) -> None:
 def _horizon_run(job: tuple[str, float, float, int, float]) -> dict:
     """One mode-9 run of ``t_end`` [s] at amplitude ``a`` [m] that does not stop at the onset:
     the tenfold times of the watched torsional modes over the whole horizon."""
-    model, a, t_end, elements, dt = job
+    model, a, t_end, elements, dt, *extra = job
     sets = [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}", f"stability.horizon={t_end}",
             "stability.stop_when_unstable=false", "output.interval=1.0", f"initial.amplitude={a}",
-            *(["hangers.model=elastic"] if model == "elastic" else [])]
+            *(["hangers.model=elastic"] if model == "elastic" else []), *extra]
     t0 = time.perf_counter()
     try:
         result, error = simulate(load_case(TACOMA, sets)), None
@@ -278,7 +280,9 @@ def _horizon_run(job: tuple[str, float, float, int, float]) -> dict:
         result, error = err.result, str(err)
     st = result.stability
     onsets = [v for v in st["onset"] if v is not None]
-    return {"model": model, "amplitude": a, "t_end": t_end, "t_final": result.t_final, "error": error,
+    return {"model": model, "amplitude": a, "t_end": t_end, "elements": elements, "dt": dt, "sets": extra,
+            "energy_max_relative_deviation": result.energy.get("max_relative_deviation"),
+            "t_final": result.t_final, "error": error,
             "onset": st["onset"], "first_onset": min(onsets) if onsets else None, "growth": st["growth"],
             "cables_slack": result.validity.get("cables_slack"), "max_abs_theta": result.validity.get("max_abs_theta"),
             "wall_time": time.perf_counter() - t0}
@@ -293,8 +297,13 @@ def horizon(args) -> None:
     out.mkdir(parents=True, exist_ok=True)
     path = out / "horizon_mode9.json"
     t_end = args.t_end if args.t_end != 120.0 else 480.0
-    jobs = [("elastic", a, t_end, args.elements, args.dt) for a in (0.75, 1.0, 1.1, 1.2, 1.25, 1.5, 1.75)]
-    jobs += [("inextensible", a, t_end, args.elements, args.dt) for a in (1.0, 1.25, 1.5, 1.6, 1.7)]
+    if args.variants == "checks":  # is the late onset at 1 m the model's or the discretization's?
+        path = out / "horizon_checks.json"
+        jobs = [("elastic", 1.0, t_end, 64, 0.0025), ("elastic", 1.0, t_end, 64, 0.005, "time.scheme=discrete-gradient"),
+                ("elastic", 1.0, t_end, 128, 0.0025)]
+    else:
+        jobs = [("elastic", a, t_end, args.elements, args.dt) for a in (0.75, 1.0, 1.1, 1.2, 1.25, 1.5, 1.75)]
+        jobs += [("inextensible", a, t_end, args.elements, args.dt) for a in (1.0, 1.25, 1.5, 1.6, 1.7)]
     with ProcessPoolExecutor(args.workers) as pool:
         rows = []
         for row in pool.map(_horizon_run, jobs):
