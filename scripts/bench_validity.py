@@ -9,9 +9,9 @@ median wall and CPU times and their ratios; and, inside every run with the monit
 the time spent in the monitor's ``update`` against the run's wall time (the direct cost,
 measured under the same load as the run itself), plus the monitor's indirect cost: the
 extra compiled calls of the time loop (one per ``step_interval`` steps instead of one per
-output row) times the overhead of one call, measured in the same process (none where its checks run inside the compiled loop, the
-inextensible model: there the checks between rows are part of the loop's time and only
-the A/B ratio counts them).  These are the
+output row) times the overhead of one call, measured in the same process (none where its
+checks run inside the compiled loop, as they do for either hanger model: there the checks
+between rows are part of the loop's time and only the A/B ratio counts them).  These are the
 robust figures on a shared machine; the A/B ratio holds every cost but is noisy there.
 Compare only ratios measured in the same invocation.
 """
