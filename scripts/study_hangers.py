@@ -3,7 +3,7 @@
     python scripts/study_hangers.py tacoma [--variants base,fine,...] [--out docs/hangers]
     python scripts/study_hangers.py thresholds [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py map [--stiffness 2e6,2e5] [--workers 2] [--elements 64] [--dt 0.005]
-    python scripts/study_hangers.py horizon [--t-end 480] [--workers 2] [--variants checks|driven]
+    python scripts/study_hangers.py horizon [--t-end 480] [--workers 2] [--variants checks|checks2|driven]
 
 ``tacoma``: mode 9 at 3.87 m over 120 s (cases/tacoma.toml) with the inextensible hangers
 and with elastic ones (MODEL.md §8; uniform k_h = 2e6 N/m², its ÷10 and ×10, the
@@ -28,7 +28,8 @@ inextensible FE map of ``docs/thresholds/fe.json`` (same N and dt).
 the onset, at amplitudes around the thresholds: the tenfold time of each watched torsional
 mode, into ``<out>/horizon_mode9.json``; ``--variants checks``: the elastic run at 1 m again
 with dt = 2.5 ms, with the discrete gradient, and at N = 128 / dt = 2.5 ms
-(``horizon_checks.json``); ``--variants driven``: mode 9 driven at f₉ on the damped bridge
+(``horizon_checks.json``; ``checks2``: 1.25 and 1.5 m at dt = 2.5 ms, ``horizon_checks2.json``);
+``--variants driven``: mode 9 driven at f₉ on the damped bridge
 (cases/driven9.toml, p = 3 and 6 kN/m, both hanger models; ``horizon_driven.json``).
 """
 
@@ -305,6 +306,9 @@ def horizon(args) -> None:
         path = out / "horizon_checks.json"
         jobs = [("elastic", 1.0, t_end, 64, 0.0025), ("elastic", 1.0, t_end, 64, 0.005, "time.scheme=discrete-gradient"),
                 ("elastic", 1.0, t_end, 128, 0.0025)]
+    elif args.variants == "checks2":  # the same at 1.25 and 1.5 m, where the onset comes at ~200 s
+        path = out / "horizon_checks2.json"
+        jobs = [("elastic", a, t_end, 64, 0.0025) for a in (1.25, 1.5)]
     elif args.variants == "driven":  # damped (zeta = 0.5 %) and driven at f9: does the slow growth survive?
         path = out / "horizon_driven.json"
         jobs = [(model, 0.01, t_end, 64, 0.005, "@driven", f"load.0.p={p}")
