@@ -104,6 +104,7 @@ class ValidityMonitor(Observer):
         self._state.update(min_ratio=math.inf, min_T=math.inf, max_theta=0.0)
         self._reset_interval()
         self._row: dict[str, np.ndarray] = {}
+        self._checked_t = math.nan  # the time of the last check the compiled loop made
 
     def _reset_interval(self) -> None:
         self._iv = [math.inf, math.nan, 0.0, math.inf, 0.0]  # min ratio, x, side, min T, max |θ|
@@ -131,16 +132,19 @@ class ValidityMonitor(Observer):
         the per-element minima it lowered in place), in order, as :meth:`update` would have."""
         for r in records:
             self._ingest(r[1:], float(r[0]))
+        if len(records):
+            self._checked_t = float(records[-1, 0])
 
     def update(self, state, row) -> bool:
         if not self.applicable or (row is None and state.step % self.every):
             return False
-        out = self._out
-        if self.elastic:
-            self._elastic_extrema(state.U, out)
-        else:
-            _extrema(state.U, *self.geo, *self.coefficients, self.inv_q, self._ws, self._element_min, out)
-        self._ingest(out, float(state.t))
+        if float(state.t) != self._checked_t:  # else the loop checked this very state (a row's)
+            out = self._out
+            if self.elastic:
+                self._elastic_extrema(state.U, out)
+            else:
+                _extrema(state.U, *self.geo, *self.coefficients, self.inv_q, self._ws, self._element_min, out)
+            self._ingest(out, float(state.t))
         if row is not None:
             iv = self._iv
             values = {"min_hanger_ratio": iv[0], "min_hanger_x": iv[1], "min_hanger_side": np.int8(iv[2]),
