@@ -3,7 +3,7 @@
     python scripts/study_hangers.py tacoma [--variants base,fine,...] [--out docs/hangers]
     python scripts/study_hangers.py thresholds [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py map [--stiffness 2e6,2e5] [--workers 2] [--elements 64] [--dt 0.005]
-    python scripts/study_hangers.py horizon [--t-end 480] [--workers 2] [--variants checks|checks2|driven]
+    python scripts/study_hangers.py horizon [--t-end 480] [--workers 2] [--variants checks|checks2]
 
 ``tacoma``: mode 9 at 3.87 m over 120 s (cases/tacoma.toml) with the inextensible hangers
 and with elastic ones (MODEL.md §8; uniform k_h = 2e6 N/m², its ÷10 and ×10, the
@@ -28,9 +28,7 @@ inextensible FE map of ``docs/thresholds/fe.json`` (same N and dt).
 the onset, at amplitudes around the thresholds: the tenfold time of each watched torsional
 mode, into ``<out>/horizon_mode9.json``; ``--variants checks``: the elastic run at 1 m again
 with dt = 2.5 ms, with the discrete gradient, and at N = 128 / dt = 2.5 ms
-(``horizon_checks.json``; ``checks2``: 1.25 and 1.5 m at dt = 2.5 ms, ``horizon_checks2.json``);
-``--variants driven``: mode 9 driven at f₉ on the damped bridge
-(cases/driven9.toml, p = 3 and 6 kN/m, both hanger models; ``horizon_driven.json``).
+(``horizon_checks.json``; ``checks2``: 1.25 and 1.5 m at dt = 2.5 ms, ``horizon_checks2.json``).
 """
 
 from __future__ import annotations
@@ -52,7 +50,6 @@ from femmelan.simulation import SimulationError, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 TACOMA = ROOT / "cases" / "tacoma.toml"
-DRIVEN = ROOT / "cases" / "driven9.toml"  # mode 9 driven at f9 on the damped bridge (docs/loads.md)
 STEEL = 7850.0  # kg/m³: the cable mass ρ A of MODEL.md's A = 0.1228 m² (steel only, an ESTIMATE)
 
 #: name -> (label, --set overrides) of the Tacoma variants
@@ -273,14 +270,12 @@ def _horizon_run(job: tuple[str, float, float, int, float]) -> dict:
     """One mode-9 run of ``t_end`` [s] at amplitude ``a`` [m] that does not stop at the onset:
     the tenfold times of the watched torsional modes over the whole horizon."""
     model, a, t_end, elements, dt, *extra = job
-    path = DRIVEN if "@driven" in extra else TACOMA
-    extra = [e for e in extra if e != "@driven"]
     sets = [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}", f"stability.horizon={t_end}",
             "stability.stop_when_unstable=false", "output.interval=1.0", f"initial.amplitude={a}",
             *(["hangers.model=elastic"] if model == "elastic" else []), *extra]
     t0 = time.perf_counter()
     try:
-        result, error = simulate(load_case(path, sets)), None
+        result, error = simulate(load_case(TACOMA, sets)), None
     except SimulationError as err:
         result, error = err.result, str(err)
     st = result.stability
@@ -309,10 +304,6 @@ def horizon(args) -> None:
     elif args.variants == "checks2":  # the same at 1.25 and 1.5 m, where the onset comes at ~200 s
         path = out / "horizon_checks2.json"
         jobs = [("elastic", a, t_end, 64, 0.0025) for a in (1.25, 1.5)]
-    elif args.variants == "driven":  # damped (zeta = 0.5 %) and driven at f9: does the slow growth survive?
-        path = out / "horizon_driven.json"
-        jobs = [(model, 0.01, t_end, 64, 0.005, "@driven", f"load.0.p={p}")
-                for p in (3000.0, 6000.0) for model in ("elastic", "inextensible")]
     else:
         jobs = [("elastic", a, t_end, args.elements, args.dt) for a in (0.75, 1.0, 1.1, 1.2, 1.25, 1.5, 1.75)]
         jobs += [("inextensible", a, t_end, args.elements, args.dt) for a in (1.0, 1.25, 1.5, 1.6, 1.7)]
