@@ -290,6 +290,7 @@ NO_SAMPLING = validity_sampling((np.zeros((1, 1, 5, 4)), np.zeros((1, 1)), np.ze
                                  np.zeros(9, dtype=np.int64)), (0.0, 0.0, 0.0, 0.0), 0.0, np.zeros((0, 1, 7)),
                                 np.zeros(0), 0, 0)
 
+
 def pack_params(*values: float) -> np.ndarray:
     """A stage's parameter vector (:func:`predict`): ``values`` zero-padded to 6 numbers."""
     p = np.zeros(6)

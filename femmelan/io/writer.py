@@ -48,6 +48,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["HDF5Writer"]
 
+
 def _kept(value):
     """A value taken when its row is handed out: arrays copied (an observer may reuse them)."""
     return value.copy() if isinstance(value, np.ndarray) else value
