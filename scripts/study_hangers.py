@@ -266,8 +266,8 @@ def thresholds(args) -> None:
         print(f"{name}: a_th = {result.get('threshold')} m, {result['wall_time']:.0f} s", flush=True)
 
 
-def _horizon_run(job: tuple[str, float, float, int, float]) -> dict:
-    """One mode-9 run of ``t_end`` [s] at amplitude ``a`` [m] that does not stop at the onset:
+def _horizon_run(job: tuple) -> dict:
+    """One mode-9 run ``(model, a [m], t_end [s], N, dt [s], *--set keys)`` that does not stop at the onset:
     the tenfold times of the watched torsional modes over the whole horizon."""
     model, a, t_end, elements, dt, *extra = job
     sets = [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}", f"stability.horizon={t_end}",
