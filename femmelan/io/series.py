@@ -28,24 +28,24 @@ CHUNK_BYTES = 16384
 
 @dataclass(frozen=True)
 class Series:
-    """One per-row dataset: its path, the shape of one row, dtype, units and value getter;
-    chunks of whole rows, about :data:`CHUNK_BYTES`, or one row each (``row_chunks``: the
-    state a restart reads, so that its checksum covers that row alone), with Fletcher-32
-    checksums.
+    """One per-row dataset: its path, the shape of one row, dtype, units and one of two
+    getters; chunks of whole rows, about :data:`CHUNK_BYTES`, or one row each
+    (``row_chunks``: the state a restart reads, so that its checksum covers that row
+    alone), with Fletcher-32 checksums.
 
     ``block``: the values of a block of rows at once, (rows, *shape), from the rows alone
-    (the writer computes them when it writes the block); None for a value that must be
-    taken when its row is handed out (an observer's running state: ``/validity``,
-    ``/checkpoint``), which ``value`` then gives."""
+    (the writer computes them when it writes the block); or ``value``: one row's value,
+    taken when the row is handed out (an observer's running state: ``/validity``,
+    ``/checkpoint``)."""
 
     path: str
     shape: tuple[int, ...]
     dtype: Any
     units: str
-    value: Callable[[Row], Any]
+    block: Callable[[Sequence[Row]], np.ndarray] | None = None
+    value: Callable[[Row], Any] | None = None
     row_chunks: bool = False
     attrs: tuple[tuple[str, Any], ...] = ()
-    block: Callable[[Sequence[Row]], np.ndarray] | None = None
 
     def create(self, f: h5py.File) -> h5py.Dataset:
         row_bytes = np.dtype(self.dtype).itemsize * math.prod(self.shape)
@@ -68,9 +68,8 @@ def append_rows(ds: h5py.Dataset, rows: np.ndarray) -> None:
     ds.id.write(h5s.create_simple(block.shape), target, block)
 
 
-class _RowValues:
-    """Derived arrays (nodal fields, ribbon) of one row, or of a block of rows at once (the
-    same arithmetic, array by array), computed once per row or block."""
+class _BlockValues:
+    """Derived arrays (nodal fields, ribbon) of a block of rows, computed once per block."""
 
     def __init__(self, run: RunInfo):
         space = run.model.space
@@ -81,18 +80,9 @@ class _RowValues:
         self._rows = None
         self._cache: dict[str, np.ndarray] = {}
 
-    def field(self, row: Row, name: str) -> np.ndarray:
-        return np.asarray(getattr(row, self.fields[name][0]))[self.dofs[name]]
-
-    def fields_of(self, rows: Sequence[Row], name: str) -> np.ndarray:
-        """The nodal field ``name`` of each row, (rows, n)."""
-        return self._block(rows)[name]
-
-    def ribbon(self, rows: Sequence[Row]) -> dict[str, np.ndarray]:
-        """Ribbon points (rows, 2n, 3) and point data (rows, 2n) of a block of rows."""
-        return self._block(rows)
-
-    def _block(self, rows: Sequence[Row]) -> dict[str, np.ndarray]:
+    def block(self, rows: Sequence[Row]) -> dict[str, np.ndarray]:
+        """The nodal fields (rows, n) by field name and the ribbon's points (rows, 2n, 3)
+        and point data (rows, 2n) by dataset path, of the block ``rows``."""
         if self._rows is not rows:
             states = {name: np.stack([np.asarray(r.U if name == "U" else r.V) for r in rows]) for name in ("U", "V")}
             cache = {name: states[what][:, self.dofs[name]] for name, (what, _, _) in self.fields.items()}
@@ -151,45 +141,40 @@ def series_of(run: RunInfo, fields: bool, xdmf: bool,
     the validity monitor's ``/validity``)."""
     space, projector = run.model.space, run.projector
     n, n_dofs = space.n_nodes, space.n_dofs
-    values = _RowValues(run)
+    values = _BlockValues(run)
     f64 = np.float64
     layout = (("dof_names", _dof_names(space)),)
     nan = np.full(n_dofs, math.nan)
-    nan_A = lambda r: r.A if r.A is not None else nan  # noqa: E731
     series = [
-        Series("/state/U", (n_dofs,), f64, "m, -, rad, rad/m per node", lambda r: r.U, True, layout,
-               _stacked(lambda r: r.U)),
-        Series("/state/V", (n_dofs,), f64, "m/s, 1/s, rad/s, rad/(m s) per node", lambda r: r.V, True, layout,
-               _stacked(lambda r: r.V)),
-        Series("/state/A", (n_dofs,), f64, "m/s^2, 1/s^2, rad/s^2, rad/(m s^2) per node", nan_A, True, layout,
-               _stacked(nan_A)),
-        Series("/modal/w", (projector.modes_w,), f64, "m", lambda r: r.w_modal, block=_stacked(lambda r: r.w_modal)),
-        Series("/modal/theta", (projector.modes_theta,), f64, "rad", lambda r: r.theta_modal,
-               block=_stacked(lambda r: r.theta_modal)),
+        Series("/state/U", (n_dofs,), f64, "m, -, rad, rad/m per node", _stacked(lambda r: r.U), None, True, layout),
+        Series("/state/V", (n_dofs,), f64, "m/s, 1/s, rad/s, rad/(m s) per node", _stacked(lambda r: r.V), None,
+               True, layout),
+        Series("/state/A", (n_dofs,), f64, "m/s^2, 1/s^2, rad/s^2, rad/(m s^2) per node",
+               _stacked(lambda r: r.A if r.A is not None else nan), None, True, layout),
+        Series("/modal/w", (projector.modes_w,), f64, "m", _stacked(lambda r: r.w_modal)),
+        Series("/modal/theta", (projector.modes_theta,), f64, "rad", _stacked(lambda r: r.theta_modal)),
     ]
-    for term in (*_energy_terms(run.model), "total", *FLOW_TERMS):
-        get = lambda r, term=term: r.energy[term]  # noqa: E731
-        series.append(Series(f"/energy/{term}", (), f64, "J", get, block=_stacked(get)))
+    series += [Series(f"/energy/{term}", (), f64, "J", _stacked(lambda r, term=term: r.energy[term]))
+               for term in (*_energy_terms(run.model), "total", *FLOW_TERMS)]
     if fields:
-        series += [Series(f"/fields/{name}", (n,), f64, units, lambda r, name=name: values.field(r, name),
-                          block=lambda rows, name=name: values.fields_of(rows, name))
+        series += [Series(f"/fields/{name}", (n,), f64, units, lambda rows, name=name: values.block(rows)[name])
                    for name, (_, _, units) in values.fields.items()]
     if xdmf:
         units = {_xdmf.POINTS: "m", **{path: {"w": "m", "theta": "rad", "deflection": "m"}[name]
                                        for name, path in _xdmf.ATTRIBUTES.items()}}
         series += [Series(path, (2 * n, 3) if path == _xdmf.POINTS else (2 * n,), f64, unit,
-                          lambda r, path=path: values.ribbon([r])[path][0],
-                          block=lambda rows, path=path: values.ribbon(rows)[path])
+                          lambda rows, path=path: values.block(rows)[path])
                    for path, unit in units.items()]
     for source in row_data:
-        series += [Series(path, shape, dtype, units, lambda r, path=path, source=source: source.row_values()[path])
+        series += [Series(path, shape, dtype, units,
+                          value=lambda r, path=path, source=source: source.row_values()[path])
                    for path, (shape, dtype, units) in source.row_columns().items()]
     if checkpoint is not None:
         cp = _CheckpointValues(checkpoint)
         for name, value in checkpoint().items():
             value = np.asarray(value)
             series.append(Series(f"/checkpoint/{name}", value.shape, value.dtype, CHECKPOINT_UNITS.get(name, "-"),
-                                  lambda r, name=name: cp.get(r, name)))
-    series += [Series("/step", (), np.int64, "-", lambda r: r.step, block=_stacked(lambda r: r.step)),
-               Series("/time", (), f64, "s", lambda r: r.t, block=_stacked(lambda r: r.t))]
+                                 value=lambda r, name=name: cp.get(r, name)))
+    series += [Series("/step", (), np.int64, "-", _stacked(lambda r: r.step)),
+               Series("/time", (), f64, "s", _stacked(lambda r: r.t))]
     return series

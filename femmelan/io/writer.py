@@ -138,7 +138,7 @@ class HDF5Writer(Observer):
             self._write_static(f, run)
             layout = series_of(run, self.fields, self.xdmf, self.checkpoint, self.row_data)
             self._series = [(s, s.create(f)) for s in layout]
-            self._now_only = [s for s in layout if s.block is None]
+            self._now_only = [s for s in layout if s.value is not None]
             for group, n_modes in (("w", run.projector.modes_w), ("theta", run.projector.modes_theta)):
                 f["modal"][group].attrs["k"] = np.arange(1, n_modes + 1, dtype=np.int64)
             self._create_rejections(f)
@@ -214,7 +214,7 @@ class HDF5Writer(Observer):
             f.close()
             raise
         self._file, self._series, self.n_rows = f, series, rows
-        self._now_only = [s for s, _ in series if s.block is None]
+        self._now_only = [s for s, _ in series if s.value is not None]
         if self.xdmf:
             self._index = _xdmf.XdmfIndex(self.xdmf_path, self.path.name, run.model.space.n_nodes)
             self._index.extend(times)
@@ -242,7 +242,7 @@ class HDF5Writer(Observer):
             rows = [kept for kept, _ in self._pending]
             k = 0  # the next value taken at update time
             for series, ds in self._series:
-                if series.block is not None:
+                if series.value is None:
                     block = series.block(rows)
                 else:
                     block = np.stack([np.asarray(now_only[k], dtype=series.dtype) for _, now_only in self._pending])
