@@ -26,10 +26,9 @@ import numba as nb
 import numpy as np
 
 from ..linalg import band_matvec_add
-from ..model.cable_kernels import free_cable_lengths
-from ..model.hanger_kernels import HangerGeometry, hanger_extrema
+from ..model.hanger_kernels import HangerGeometry
 from ..model.kernels import CableGeometry
-from ..model.tension_kernels import _extrema
+from ..model.tension_kernels import _extrema, elastic_extrema
 from . import forcing
 from .base import NewtonError, State
 from .forcing import DISCRETE_GRADIENT, GENERALIZED_ALPHA, NEWMARK
@@ -174,9 +173,8 @@ def sample_validity(U, t, vd):
     """The validity monitor's reduction of the state ``U`` at ``t`` [s] into the next row of
     the records ``vd[13]`` (t, then the 5 values of :func:`~femmelan.model.tension_kernels._extrema`),
     lowering the per-element minima ``vd[11]`` (``vd``: :data:`NO_SAMPLING`'s layout).  With
-    the elastic hangers (``vd[22]``) the values are that model's own tensions: ``h± = k_h [e±]⁺``
-    (:func:`~femmelan.model.hanger_kernels.hanger_extrema`) and ``min T± = H min ξ + kc min Γ±``
-    (``vd[19] = H min ξ``, ``vd[20] = kc``), as ``ValidityMonitor`` computes them.  The count
+    the elastic hangers (``vd[22]``) the values are that model's own tensions
+    (:func:`~femmelan.model.tension_kernels.elastic_extrema`, the monitor's reduction).  The count
     goes on past the records' capacity, so that the caller sees a short buffer."""
     records, count = vd[13], vd[14]
     c = count[0]
@@ -185,10 +183,7 @@ def sample_validity(U, t, vd):
         return
     out = vd[12]
     if vd[22]:
-        hx = vd[21]
-        hanger_extrema(U, vd[16], vd[17], vd[9], vd[11], hx)
-        gp, gm = free_cable_lengths(U, vd[18])
-        out[0], out[1], out[2], out[3], out[4] = hx[0], hx[1], hx[2], vd[19] + vd[20] * min(gp, gm), hx[3]
+        elastic_extrema(U, vd[16], vd[17], vd[9], vd[11], vd[18], vd[19], vd[20], vd[21], out)
     else:
         _extrema(U, vd[0], vd[1], vd[2], vd[3], vd[4], vd[5], vd[6], vd[7], vd[8], vd[9], vd[10], vd[11], out)
     records[c, 0] = t

@@ -1,13 +1,18 @@
 """Compiled kernels of the hanger and cable tensions of MODEL.md §7 at the quadrature points
 (the formulas: :mod:`femmelan.monitors.tensions`): the per-point first pass, the tensions,
-the full table and the validity monitor's min-reduction :func:`_extrema`, which the compiled
-time loop (:func:`femmelan.integrators.loop.advance`) also calls on its sampled steps."""
+the full table and the validity monitor's min-reduction :func:`_extrema` (and
+:func:`elastic_extrema`, that of the elastic-hanger model's own tensions), which the
+compiled time loop (:func:`femmelan.integrators.loop.advance`) also calls on its sampled
+steps."""
 
 from __future__ import annotations
 
 import math
 
 import numba as nb
+
+from .cable_kernels import free_cable_lengths
+from .hanger_kernels import hanger_extrema
 
 
 @nb.njit(cache=True, inline="always")
@@ -129,3 +134,19 @@ def _extrema(U, B, wq, yp, xi, pos, H, ell, kc, c2, inv_q, ws, element_min, out)
     out[2] = side
     out[3] = t_low
     out[4] = th_high
+
+
+@nb.njit(cache=True)
+def elastic_extrema(U, hangers, ell, inv_q, element_min, cables, h_min_xi, kc, hx, out):
+    """The reduction of one state of the elastic-hanger model (MODEL.md §8), in the layout of
+    :func:`_extrema`: its own tensions ``h± = k_h [e±]⁺``
+    (:func:`~femmelan.model.hanger_kernels.hanger_extrema`, ``hx`` a 4-buffer) and
+    ``min T± = H min ξ + kc min Γ±`` [N] (``h_min_xi = H min ξ``; the cables' lengths
+    from :func:`~femmelan.model.cable_kernels.free_cable_lengths`).  Allocates nothing."""
+    hanger_extrema(U, hangers, ell, inv_q, element_min, hx)
+    gp, gm = free_cable_lengths(U, cables)
+    out[0] = hx[0]
+    out[1] = hx[1]
+    out[2] = hx[2]
+    out[3] = h_min_xi + kc * min(gp, gm)
+    out[4] = hx[3]

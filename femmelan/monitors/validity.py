@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from .base import Observer
+from ..model.tension_kernels import elastic_extrema
 from .tensions import HangerTensions, PointTables, _coefficients, _extrema, _workspace, hanger_tensions, point_tables
 
 __all__ = ["hanger_tensions", "HangerTensions", "ValidityMonitor", "describe", "SIDES", "ROW_DATASETS",
@@ -84,6 +85,9 @@ class ValidityMonitor(Observer):
         self.model = model
         self.applicable = bool(model.cables)
         self.elastic = bool(getattr(model, "elastic", False))
+        if self.elastic:  # (hanger geometry, ℓ [m], free-cable geometry, H min ξ [N], kc [N/m]) of its own tensions
+            (cables, H, kc), (hangers, ell) = model.slot("free_cables"), model.slot("hangers")
+            self._elastic_tables = (hangers, float(ell), cables, float(H * cables.xi.min()), float(kc))
         self._hx = np.empty(4)
         self.geo = point_tables(model)
         self._ws = _workspace(self.geo)
@@ -120,12 +124,8 @@ class ValidityMonitor(Observer):
             return None
         from ..integrators.loop import validity_sampling
 
-        elastic = None
-        if self.elastic:  # the model's own tensions, as _elastic_extrema
-            (cables, H, kc), (hangers, ell) = self.model.slot("free_cables"), self.model.slot("hangers")
-            elastic = (hangers, ell, cables, H * cables.xi.min(), kc)
         return validity_sampling(self.geo, self.coefficients, self.inv_q, self._ws, self._element_min, self.every,
-                                 capacity, elastic)
+                                 capacity, self._elastic_tables if self.elastic else None)
 
     def take_records(self, records: np.ndarray) -> None:
         """The checks the compiled loop made (rows ``t, min h±/q, point, side, min T±, max |θ|``;
@@ -178,16 +178,11 @@ class ValidityMonitor(Observer):
 
     def _elastic_extrema(self, U, out) -> None:
         """``out = (min h±/(Mg/2), its flat point index, its side 0/1, min T±, max |θ|)`` of the
-        elastic-hanger model, and the per-element minima into ``_element_min`` (compiled
-        reductions over the quadrature points, :func:`~femmelan.model.hanger_kernels.hanger_extrema`)."""
-        from ..model.hanger_kernels import hanger_extrema
-        from ..model.hangers import FreeCables
-
-        U = np.ascontiguousarray(U, dtype=float)
-        geo, ell = self.model.slot("hangers")
-        hanger_extrema(U, geo, ell, self.inv_q, self._element_min, self._hx)
-        out[0], out[1], out[2], out[4] = self._hx
-        out[3] = FreeCables.min_tension(self.model, U)
+        elastic-hanger model, and the per-element minima into ``_element_min`` (the compiled
+        reduction :func:`~femmelan.model.tension_kernels.elastic_extrema`, as in the loop)."""
+        hangers, ell, cables, h_min_xi, kc = self._elastic_tables
+        elastic_extrema(np.ascontiguousarray(U, dtype=float), hangers, ell, self.inv_q, self._element_min, cables,
+                        h_min_xi, kc, self._hx, out)
 
     # ----- per-row output -----
     def row_columns(self) -> dict[str, tuple[tuple[int, ...], type, str]]:
