@@ -296,7 +296,7 @@ def horizon(args) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "horizon_mode9.json"
-    t_end = args.t_end if args.t_end != 120.0 else 480.0
+    t_end = args.t_end or 480.0
     if args.variants == "checks":  # is the late onset at 1 m the model's or the discretization's?
         path = out / "horizon_checks.json"
         jobs = [("elastic", 1.0, t_end, 64, 0.0025), ("elastic", 1.0, t_end, 64, 0.005, "time.scheme=discrete-gradient"),
@@ -376,13 +376,14 @@ def main():
     p.add_argument("--stiffness", default="2e6,2e5", help="hanger stiffnesses [N/m²] of the map part")
     p.add_argument("--variants", default=None)
     p.add_argument("--out", default=str(ROOT / "docs" / "hangers"))
-    p.add_argument("--t-end", type=float, default=120.0)
+    p.add_argument("--t-end", type=float, default=None, help="[s] (tacoma: 120, horizon: 480)")
     p.add_argument("--elements", type=int, default=64)
     p.add_argument("--dt", type=float, default=0.005)
     p.add_argument("--workers", type=int, default=2)
     args = p.parse_args()
     if args.part == "tacoma":
         args.variants = args.variants or "inextensible,base,mass,length,soft,stiff,fine"
+        args.t_end = args.t_end or 120.0
         tacoma(args)
     elif args.part == "map":
         stability_maps(args)
