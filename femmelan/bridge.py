@@ -231,11 +231,10 @@ class HangerSettings:
         return self.modulus * self.area / (self.spacing * self.hanger_length(x, bridge))
 
 
-def check_hanger_settings(h: HangerSettings, solver: str = "fe", damped: bool = False) -> None:
+def check_hanger_settings(h: HangerSettings, solver: str = "fe") -> None:
     """Hanger options only where they act: none with the inextensible model, a profile's own
-    keys only, the elastic model only with the finite elements (``solver``) and without
-    damping (``damped``: not built for it); raises ValueError with a one-line message
-    naming the key."""
+    keys only, the elastic model only with the finite elements (``solver``); raises
+    ValueError with a one-line message naming the key."""
     default = HangerSettings()
     changed = [f.name for f in dataclasses.fields(h) if f.name != "model" and getattr(h, f.name) != getattr(default, f.name)]
     if not h.elastic:
@@ -251,6 +250,3 @@ def check_hanger_settings(h: HangerSettings, solver: str = "fe", damped: bool = 
     if solver == "modal":
         raise ValueError("hangers.model = 'elastic' is not allowed with solver.kind = 'modal': the modal solver has "
                          "inextensible hangers only (use solver.kind = 'fe')")
-    if damped:
-        raise ValueError("hangers.model = 'elastic' is not allowed with [damping]: Rayleigh damping of the massless "
-                         "cable rows is not built (leave the damping at 0)")

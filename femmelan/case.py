@@ -338,7 +338,7 @@ def parse_case(raw: dict[str, Any], name: str = "case") -> Case:
         raise CaseError(f"time.t_end / time.dt = {case.time.t_end / case.time.dt:.3g} steps is not allowed: "
                         f"at most {MAX_STEPS:.0e}")
     try:
-        check_hanger_settings(case.hangers, case.solver.kind, damped=case.damping.rayleigh.active)
+        check_hanger_settings(case.hangers, case.solver.kind)
     except ValueError as err:
         raise CaseError(str(err)) from None
     if case.solver.kind == "modal":

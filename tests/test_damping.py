@@ -12,14 +12,17 @@ import pytest
 import scipy.linalg as sl
 
 from femmelan.actions import LineLoad, RayleighDamping
-from femmelan.bridge import Bridge
+from femmelan.bridge import Bridge, HangerSettings
 from femmelan.fem import HermiteSpace, band_to_sparse
-from femmelan.integrators import get_scheme, initial_state, stream
+from femmelan.initial import ModalInitialData
+from femmelan.integrators import NewtonSettings, get_scheme, initial_state, stream
 from femmelan.model import Model
+from femmelan.model.hangers import ElasticHangers, elastic_space
 from femmelan.model.loads import LiveLoads
 
 BRIDGE = Bridge()
 N = 16
+TIGHT = NewtonSettings(tol_residual=1e-11, tol_increment=1e-9)
 
 
 @pytest.fixture(scope="module")
@@ -67,16 +70,19 @@ def test_a_free_vertical_mode_decays_with_its_rayleigh_ratio(modes, share, symme
     for s in stream(get_scheme("newmark").prepare(model, dt), state, 4 * period):
         t.append(s.t)
         q.append(phi_k @ Md @ s.U)
-    t, q = np.array(t), np.array(q)
-    # the envelope: successive maxima of q(t) (refined by a parabola through three samples)
+    assert decay_rate(np.array(t), np.array(q), dt) == pytest.approx(zeta * w_k, rel=0.01)
+
+
+def decay_rate(t, q, dt):
+    """The rate σ [1/s] of the envelope e^{−σt} of q(t): a line through the logarithms of the
+    successive maxima (each refined by a parabola through three samples)."""
     i = np.flatnonzero((q[1:-1] > q[:-2]) & (q[1:-1] >= q[2:])) + 1
     h = (q[i + 1] - q[i - 1]) / 2
     c = (q[i + 1] - 2 * q[i] + q[i - 1]) / 2
     peaks = q[i] - h * h / (4 * c)
     times = t[i] - dt * h / (2 * c)
-    rate = -np.polyfit(times, np.log(peaks), 1)[0]
     assert len(peaks) >= 3
-    assert rate == pytest.approx(zeta * w_k, rel=0.01)
+    return -np.polyfit(times, np.log(peaks), 1)[0]
 
 
 def test_the_steady_amplitude_under_a_modal_harmonic_load_is_the_resonance_formula(modes):
@@ -149,3 +155,115 @@ def test_damping_force_is_alpha_mass_plus_beta_rest_tangent():
     expected = 0.3 * (M @ V) + 0.02 * K0.matvec(V)
     np.testing.assert_allclose(model.damping_force(V)[free], expected[free], rtol=1e-12,
                                atol=1e-12 * np.abs(expected).max())
+
+
+# ---------------------------------------------------------------- elastic hangers (MODEL.md §8)
+
+ELASTIC = HangerSettings(model="elastic")
+
+
+def dense(K):
+    """The full matrix of a band + low-rank tangent."""
+    return band_to_sparse(K.band).toarray() + K.b.T @ np.diag(K.kc) @ K.b
+
+
+def deck_positions(deck_space, space):
+    """Where the deck space's DOFs sit among ``space``'s."""
+    at = np.empty(deck_space.n_dofs, dtype=int)
+    for name in ("w", "w_x", "theta", "theta_x"):
+        at[deck_space.dofs(name)] = space.dofs(name)
+    return at
+
+
+def inextensible_damping_matrix(damping, n):
+    """``α 𝕄 + β 𝕂₀`` of the inextensible model (dense), on the free DOFs (zero elsewhere)."""
+    model = Model(BRIDGE, HermiteSpace(BRIDGE.L, n))
+    C = damping.alpha * band_to_sparse(model.mass_band).toarray() + damping.beta * dense(model.tangent(
+        np.zeros(model.space.n_dofs)))
+    fixed = model.space.constrained
+    C[fixed, :] = 0.0
+    C[:, fixed] = 0.0
+    return model.space, C
+
+
+def test_elastic_hangers_damp_the_deck_as_the_inextensible_model_and_not_the_cables():
+    damping = RayleighDamping(0.3, 0.02)
+    model = Model(BRIDGE, elastic_space(BRIDGE.L, 8), hangers=ELASTIC, damping=damping)
+    deck_space, C = inextensible_damping_matrix(damping, 8)
+    at = deck_positions(deck_space, model.space)
+    V = np.random.default_rng(5).standard_normal(model.space.n_dofs)
+    V[model.space.constrained] = 0.0
+    force = model.damping_force(V)
+    free = np.setdiff1d(np.arange(deck_space.n_dofs), deck_space.constrained)  # the rows Newton solves
+    expected = (C @ V[at])[free]
+    np.testing.assert_allclose(force[at][free], expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
+    assert not force[model.cable_dofs].any()
+    V[model.cable_dofs] += 1.0  # the cables' velocities do not enter
+    np.testing.assert_array_equal(model.damping_force(V), force)
+
+
+def condensed_modes(model):
+    """Linear modes of the elastic model at rest with the massless cables condensed out
+    (dense scipy): ``(K_dd − K_dc K_cc⁻¹ K_cd) φ_d = ω² 𝕄_dd φ_d``, ``φ_c = −K_cc⁻¹ K_cd φ_d``."""
+    n = model.space.n_dofs
+    K, M = dense(model.tangent(np.zeros(n))), band_to_sparse(model.mass_band).toarray()
+    free = np.setdiff1d(np.arange(n), model.space.constrained)
+    c = np.intersect1d(free, model.cable_dofs)
+    d = np.setdiff1d(free, c)
+    Kcd = np.linalg.solve(K[np.ix_(c, c)], K[np.ix_(c, d)])
+    lam, X = sl.eigh(K[np.ix_(d, d)] - K[np.ix_(d, c)] @ Kcd, M[np.ix_(d, d)])
+    phi = np.zeros((n, X.shape[1]))
+    phi[d], phi[c] = X, -Kcd @ X
+    return np.sqrt(lam), phi, M
+
+
+@pytest.mark.parametrize("symmetric", [False, True])
+def test_a_vertical_mode_with_elastic_hangers_decays_at_the_rate_of_its_deck_damping(symmetric):
+    """Taut hangers, 1 mm: the condensed mode φ decays as e^{−σt}, σ = φᵀCφ / (2 φᵀ𝕄φ) (first
+    order in C; C the inextensible model's on the deck).  At k_h = 2e6 N/m² σ is the Rayleigh
+    ζ(ω)ω of the elastic mode's own frequency ω within 0.06 % (mode 2) and 0.11 % (mode 1):
+    the hangers' stretch softens these modes that little."""
+    n, share, zeta = 16, 0.5, 0.02
+    plain = Model(BRIDGE, elastic_space(BRIDGE.L, n), hangers=ELASTIC)
+    omega, phi, M = condensed_modes(plain)
+    w, mid = plain.space.dofs("w"), plain.space.dofs("w")[n // 2]
+    vertical = [k for k in range(phi.shape[1])
+                if np.abs(phi[w, k]).max() > 10 * np.abs(phi[plain.space.dofs("theta"), k]).max()]
+    k = next(k for k in vertical if (abs(phi[mid, k]) > 0.1 * np.abs(phi[w, k]).max()) == symmetric)
+    w_k, phi_k = omega[k], phi[:, k]
+    damping = RayleighDamping(alpha=2 * zeta * w_k * share, beta=2 * zeta * (1 - share) / w_k)
+    deck_space, C = inextensible_damping_matrix(damping, n)
+    at = deck_positions(deck_space, plain.space)
+    sigma = phi_k[at] @ C @ phi_k[at] / (2 * phi_k @ M @ phi_k)
+    model = Model(BRIDGE, elastic_space(BRIDGE.L, n), hangers=ELASTIC, damping=damping)
+    a = 1e-3 / np.abs(phi_k[w]).max()
+    dt, period = 0.02, 2 * math.pi / w_k
+    state = initial_state(model, a * phi_k, 0 * phi_k)
+    t, q = [], []
+    for s in stream(get_scheme("newmark").prepare(model, dt), state, 4 * period):
+        t.append(s.t)
+        q.append(phi_k @ M @ s.U)
+    assert decay_rate(np.array(t), np.array(q), dt) == pytest.approx(sigma, rel=0.01)
+
+
+def elastic_balance(scheme, dt, t_end=10.0):
+    """Mode 4 at 4.5 m (slack amplitude 3.58 m), ζ ≈ 2 %: the worst |E + D − E(0)| / E(0)."""
+    model = Model(BRIDGE, elastic_space(BRIDGE.L, 12), hangers=ELASTIC, damping=RayleighDamping(0.02, 0.01))
+    U0, V0 = ModalInitialData(mode=4, amplitude=4.5).dof_vectors(model.space)
+    state = initial_state(model, U0, V0)
+    E0 = model.energy(state.U, state.V)
+    worst, slack = 0.0, 0.0
+    for s in stream(get_scheme(scheme, newton=TIGHT).prepare(model, dt), state, t_end):
+        worst = max(worst, abs(model.energy(s.U, s.V) + s.dissipated - E0))
+        slack = max(slack, np.mean(ElasticHangers.tensions(model, s.U)[1] == 0))
+    assert slack > 0.25 and s.dissipated > 0.05 * abs(E0)
+    return worst / abs(E0)
+
+
+def test_elastic_hangers_energy_balance_closes_to_round_off_with_the_discrete_gradient():
+    assert elastic_balance("discrete-gradient", 0.04) < 1e-8  # measured 7.8e-12
+
+
+def test_elastic_hangers_energy_balance_closes_to_second_order_with_newmark():
+    coarse, fine = elastic_balance("newmark", 0.04), elastic_balance("newmark", 0.02)
+    assert 3.0 < coarse / fine < 5.0  # measured 8.0e-4 / 2.0e-4 = 4.01

@@ -62,7 +62,8 @@ class Model:
     The default terms are the deck beam, the dead load and the cables with inextensible
     hangers; ``cables=False`` drops the cables (H and A Ec/Lc), ``gravity=False`` the dead
     load (the beam-only limit of MODEL.md §6).  ``extra_terms`` are added to these.
-    ``damping``: Rayleigh damping ``C = α 𝕄 + β 𝕂₀`` (None: undamped).
+    ``damping``: Rayleigh damping ``C = α 𝕄 + β 𝕂₀`` (None: undamped; with elastic hangers on
+    the deck only, :func:`~femmelan.model.damping.deck_damping_operator`).
     ``hangers``: None or inextensible settings keep the hangers of MODEL.md §3; elastic
     settings replace the cable term by the cables on their own fields and the one-sided
     hangers of MODEL.md §8 (the space must have the fields ``v_plus``, ``v_minus``).
@@ -88,9 +89,6 @@ class Model:
                                  "(use femmelan.model.hangers.elastic_space)")
             if not self.cables:
                 raise ValueError("elastic hangers need the cables (cables=False is not allowed with them)")
-            if self.damping is not None:
-                raise ValueError("damping is not allowed with elastic hangers (not built: C = αM + βK₀ would act "
-                                 "on the massless cable rows, which the schemes treat as algebraic)")
         slots = [t.slot for t in self.terms if t.slot is not None]
         unknown = [s for s in slots if s not in assembly.SLOTS]
         if unknown or len(set(slots)) != len(slots):
