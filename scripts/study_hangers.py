@@ -4,6 +4,7 @@
     python scripts/study_hangers.py thresholds [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py map [--stiffness 2e6,2e5] [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py horizon [--t-end 480] [--workers 2] [--variants checks|checks2]
+    python scripts/study_hangers.py damped [--workers 2] [--variants driven_f9_120s,...]
 
 ``tacoma``: mode 9 at 3.87 m over 120 s (cases/tacoma.toml) with the inextensible hangers
 and with elastic ones (MODEL.md §8; uniform k_h = 2e6 N/m², its ÷10 and ×10, the
@@ -29,6 +30,14 @@ the onset, at amplitudes around the thresholds: the tenfold time of each watched
 mode, into ``<out>/horizon_mode9.json``; ``--variants checks``: the elastic run at 1 m again
 with dt = 2.5 ms, with the discrete gradient, and at N = 128 / dt = 2.5 ms
 (``horizon_checks.json``; ``checks2``: 1.25 and 1.5 m at dt = 2.5 ms, ``horizon_checks2.json``).
+
+``damped``: the damped bridge of docs/loads.md (cases/driven9.toml: ζ = 0.5 %, N = 64,
+dt = 5 ms) with elastic hangers (k_h = 2e6 N/m²; Rayleigh damping on the deck, as in the
+inextensible model): the driven threshold p_th [N/m] at f₉ and 1.03 f₉ (scan 2..26 kN/m in
+7 points, tol 250 N/m: docs/loads.md's scans) and the damped free-vibration threshold of
+mode 9 (p = 0, scan 1..8 m in 8 points, tol 5 cm), each at the horizons 120, 240, 480 s,
+into ``<out>/damped.json`` (variants already there are skipped).  The inextensible
+numbers they stand beside are docs/loads.md's (``*_inextensible`` variants rerun them).
 """
 
 from __future__ import annotations
@@ -315,6 +324,47 @@ def horizon(args) -> None:
             path.write_text(to_json({"elements": args.elements, "dt": args.dt, "runs": rows}) + "\n")
 
 
+#: name -> (kind, f/f₉ or None, horizon [s], hanger model) of the ``damped`` variants
+DAMPED = {f"{kind}_{tag}_{h}s{suffix}": (kind, factor, float(h), model)
+          for kind, tags in (("driven", (("f9", 1.0), ("103", 1.03))), ("free", (("f9", None),)))
+          for tag, factor in tags for h in (120, 480, 240)
+          for suffix, model in (("", "elastic"), ("_inextensible", "inextensible"))}
+
+
+def damped(args) -> None:
+    """Driven and free thresholds of the damped bridge with elastic hangers (``DAMPED``)."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from study_loads import DRIVEN, F9, _threshold
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "damped.json"
+    done = json.loads(path.read_text()) if path.exists() else {}
+    names = args.variants.split(",") if args.variants else [n for n in DAMPED if not n.endswith("_inextensible")]
+    for name in names:
+        if name in done:
+            continue
+        kind, factor, horizon, model = DAMPED[name]
+        sets = [f"time.t_end={horizon}", f"stability.horizon={horizon}",
+                *(["hangers.model=elastic"] if model == "elastic" else [])]
+        t0 = time.perf_counter()
+        if kind == "driven":
+            sets = [f"load.0.frequency={F9 * factor!r}", *sets]
+            result = _threshold(args.workers, str(ROOT / ".femmelan-cache"), 2000.0, 26000.0, 7, 250.0, tuple(sets))
+        else:
+            cmd = [sys.executable, "-m", "femmelan", "threshold", str(DRIVEN), "--mode", "9", "--range", "1:8",
+                   "--scan", "8", "--tol", "0.05", "--workers", str(args.workers), "--no-slack", "--json",
+                   "--set", "load.0.p=0.0", *[a for k in sets for a in ("--set", k)]]
+            print(" ".join(cmd[2:]), flush=True)
+            result = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
+            result["command"] = "femmelan " + " ".join(cmd[3:])
+        result.update(kind=kind, factor=factor, horizon=horizon, hangers=model, wall_time=time.perf_counter() - t0)
+        done[name] = result
+        path.write_text(to_json(done) + "\n")
+        print(f"{name}: threshold {result.get('threshold')}, bracket {result.get('bracket')}, "
+              f"{result['wall_time']:.0f} s", flush=True)
+
+
 def stability_maps(args) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -372,7 +422,7 @@ def map_figure(out: Path) -> None:
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("part", choices=("tacoma", "thresholds", "map", "figures", "horizon"))
+    p.add_argument("part", choices=("tacoma", "thresholds", "map", "figures", "horizon", "damped"))
     p.add_argument("--stiffness", default="2e6,2e5", help="hanger stiffnesses [N/m²] of the map part")
     p.add_argument("--variants", default=None)
     p.add_argument("--out", default=str(ROOT / "docs" / "hangers"))
@@ -389,6 +439,8 @@ def main():
         stability_maps(args)
     elif args.part == "horizon":
         horizon(args)
+    elif args.part == "damped":
+        damped(args)
     elif args.part == "figures":
         figures(Path(args.out), json.loads((Path(args.out) / "tacoma.json").read_text()))
     else:
