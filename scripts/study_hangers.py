@@ -4,7 +4,7 @@
     python scripts/study_hangers.py thresholds [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py map [--stiffness 2e6,2e5] [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py horizon [--t-end 480] [--workers 2] [--variants checks|checks2]
-    python scripts/study_hangers.py damped [--workers 2] [--variants driven_f9_120s,...]
+    python scripts/study_hangers.py damped [--workers 2] [--variants driven_f9_120s,...|peaks]
 
 ``tacoma``: mode 9 at 3.87 m over 120 s (cases/tacoma.toml) with the inextensible hangers
 and with elastic ones (MODEL.md §8; uniform k_h = 2e6 N/m², its ÷10 and ×10, the
@@ -38,6 +38,8 @@ inextensible model): the driven threshold p_th [N/m] at f₉ and 1.03 f₉ (scan
 mode 9 (p = 0, scan 1..8 m in 8 points, tol 5 cm), each at the horizons 120, 240, 480 s,
 into ``<out>/damped.json`` (variants already there are skipped).  The inextensible
 numbers they stand beside are docs/loads.md's (``*_inextensible`` variants rerun them).
+``--variants peaks``: single driven runs of both models (``PEAKS``) for their vertical
+response, growth and validity.
 """
 
 from __future__ import annotations
@@ -331,15 +333,33 @@ DAMPED = {f"{kind}_{tag}_{h}s{suffix}": (kind, factor, float(h), model)
           for suffix, model in (("", "elastic"), ("_inextensible", "inextensible"))}
 
 
+#: (f/f₉, p [N/m], horizon [s]) of the ``damped`` part's single driven runs (``peaks``), both hanger models:
+#: the onset times within 120 s and 480 s from one run each (not stopped at the onset)
+PEAKS = [(f, p, 480.0) for f in (1.0, 1.03) for p in (5260.0, 14444.0, 26000.0)]
+
+
 def damped(args) -> None:
-    """Driven and free thresholds of the damped bridge with elastic hangers (``DAMPED``)."""
+    """Driven and free thresholds of the damped bridge with elastic hangers (``DAMPED``); the
+    variant ``peaks``: single driven runs (``PEAKS``, both models, not stopped at the onset) with
+    their largest |w̄₉|, its amplitude over the last 30 s, the growth and the validity."""
     sys.path.insert(0, str(ROOT / "scripts"))
-    from study_loads import DRIVEN, F9, _threshold
+    from study_loads import DRIVEN, F9, _driven_peak, _threshold
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "damped.json"
     done = json.loads(path.read_text()) if path.exists() else {}
+    if args.variants == "peaks":
+        import tempfile
+        from concurrent.futures import ProcessPoolExecutor
+
+        jobs = [((f"load.0.frequency={F9 * f!r}", f"load.0.p={p}", f"time.t_end={h}", f"stability.horizon={h}",
+                  "stability.stop_when_unstable=false", *(["hangers.model=elastic"] if m == "elastic" else [])), None)
+                for f, p, h in PEAKS for m in ("inextensible", "elastic")]
+        with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.workers) as pool:
+            done["peaks"] = list(pool.map(_driven_peak, [(sets, tmp) for sets, _ in jobs]))
+        path.write_text(to_json(done) + "\n")
+        return
     names = args.variants.split(",") if args.variants else [n for n in DAMPED if not n.endswith("_inextensible")]
     for name in names:
         if name in done:

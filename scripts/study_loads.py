@@ -326,9 +326,12 @@ def _driven_peak(args) -> dict:
     t, w9 = res.time, res.modal["w"][:, 8]
     i = int(np.argmax(np.abs(w9)))
     late = np.abs(w9[t >= t[-1] - 30.0]).max()
+    v = result.validity
     return {"overrides": list(sets), "max_abs_w9": float(abs(w9[i])), "t_max_abs_w9": float(t[i]),
             "late_max_abs_w9": float(late), "unstable": result.unstable, "onset": result.stability.get("onset"),
-            "wall_time": result.wall_time}
+            "max_growth": max(result.stability["growth"]), "wall_time": result.wall_time,
+            **{k: v.get(k) for k in ("hanger_model", "first_slack_time", "min_hanger_ratio", "cables_slack",
+                                     "min_cable_tension", "max_abs_theta")}}
 
 
 def part_threshold_frequency(out: Path, workers: int, cache: str, lo: float, hi: float, n_scan: int,
