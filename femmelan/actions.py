@@ -166,7 +166,8 @@ class RayleighDamping:
 
 #: key -> (unit, meaning) of the [damping] section, in order
 DAMPING_KEYS: dict[str, tuple[str, str]] = {
-    "alpha": ("1/s", "mass-proportional Rayleigh coefficient: C = alpha M + beta K0"),
+    "alpha": ("1/s", "mass-proportional Rayleigh coefficient: C = alpha M + beta K0 (with elastic hangers on "
+                     "the deck only, the C of the inextensible model: docs/hangers.md)"),
     "beta": ("s", "coefficient of the tangent at rest K0 (rank-two part included); ζ_k = α/(2ω_k) + βω_k/2"),
     "ratio": ("-", "damping ratio ζ0 of a Rayleigh fit at the two frequencies (instead of alpha, beta)"),
     "frequencies": ("Hz", "the two frequencies [f1, f2] at which the fit has ζ = ratio"),
