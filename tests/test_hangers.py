@@ -362,10 +362,13 @@ def test_elastic_run_through_the_command(tmp_path, capsys):
     assert np.abs(result.field("v_plus")[0] - result.field("w")[0]).max() > 0.1
 
 
-@pytest.mark.parametrize("scheme", ["newmark", "discrete-gradient", "generalized-alpha"])
-def test_compiled_loop_gives_the_python_steps_bit_for_bit(scheme):
+@pytest.mark.parametrize("scheme, damped", [("newmark", False), ("discrete-gradient", False),
+                                            ("generalized-alpha", False), ("newmark", True),
+                                            ("discrete-gradient", True)])
+def test_compiled_loop_gives_the_python_steps_bit_for_bit(scheme, damped):
     """The runner's compiled time loop and the schemes' Python ``step`` (both settle the
-    massless cable DOFs the same way) give identical states, with slack hangers."""
+    massless cable DOFs the same way) give identical states, with slack hangers, with and
+    without Rayleigh damping (on the deck)."""
     from femmelan.integrators import get_scheme
     from femmelan.monitors import Observer
     from femmelan.runners import build_model
@@ -373,7 +376,8 @@ def test_compiled_loop_gives_the_python_steps_bit_for_bit(scheme):
 
     case = __import__("femmelan.case", fromlist=["load_case"]).load_case(None, [
         "hangers.model=elastic", "mesh.elements=12", "time.dt=0.02", "time.t_end=2", "initial.mode=4",
-        "initial.amplitude=4.5", "output.interval=0.5", f"time.scheme={scheme}"])
+        "initial.amplitude=4.5", "output.interval=0.5", f"time.scheme={scheme}",
+        *(["damping.alpha=0.02", "damping.beta=0.01"] if damped else [])])
 
     class Last(Observer):
         every_step = False
@@ -391,6 +395,7 @@ def test_compiled_loop_gives_the_python_steps_bit_for_bit(scheme):
     assert np.mean(ElasticHangers.tensions(model, state.U)[1] == 0) > 0.1
     for name in ("U", "V", "A"):
         np.testing.assert_array_equal(getattr(last.state, name), getattr(state, name))
+    assert last.state.dissipated == state.dissipated and (state.dissipated > 0) == damped
 
 
 def test_a_live_load_acts_on_the_deck_of_the_elastic_model():
