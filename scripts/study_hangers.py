@@ -4,7 +4,7 @@
     python scripts/study_hangers.py thresholds [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py map [--stiffness 2e6,2e5] [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py horizon [--t-end 480] [--workers 2] [--variants checks|checks2]
-    python scripts/study_hangers.py damped [--workers 2] [--variants driven_f9_120s,...|peaks]
+    python scripts/study_hangers.py damped [--workers 2] [--variants driven_f9_120s,...|peaks|checks]
 
 ``tacoma``: mode 9 at 3.87 m over 120 s (cases/tacoma.toml) with the inextensible hangers
 and with elastic ones (MODEL.md §8; uniform k_h = 2e6 N/m², its ÷10 and ×10, the
@@ -39,7 +39,8 @@ mode 9 (p = 0, scan 1..8 m in 8 points, tol 5 cm), each at the horizons 120, 240
 into ``<out>/damped.json`` (variants already there are skipped).  The inextensible
 numbers they stand beside are docs/loads.md's (``*_inextensible`` variants rerun them).
 ``--variants peaks``: single driven runs of both models (``PEAKS``) for their vertical
-response, growth and validity.
+response, growth and validity; ``--variants checks``: the elastic run at 10 kN/m, f₉, again
+at dt/2, at N = 128 / dt/2 and with the discrete gradient.
 """
 
 from __future__ import annotations
@@ -349,15 +350,22 @@ def damped(args) -> None:
     out.mkdir(parents=True, exist_ok=True)
     path = out / "damped.json"
     done = json.loads(path.read_text()) if path.exists() else {}
-    if args.variants == "peaks":
+    if args.variants in ("peaks", "checks"):
         import tempfile
         from concurrent.futures import ProcessPoolExecutor
 
-        jobs = [((f"load.0.frequency={F9 * f!r}", f"load.0.p={p}", f"time.t_end={h}", f"stability.horizon={h}",
-                  "stability.stop_when_unstable=false", *(["hangers.model=elastic"] if m == "elastic" else [])), None)
-                for f, p, h in PEAKS for m in ("inextensible", "elastic")]
+        def sets(f, p, h, model, *extra):
+            return (f"load.0.frequency={F9 * f!r}", f"load.0.p={p}", f"time.t_end={h}", f"stability.horizon={h}",
+                    "stability.stop_when_unstable=false", *(["hangers.model=elastic"] if model == "elastic" else []),
+                    *extra)
+
+        if args.variants == "peaks":
+            jobs = [sets(f, p, h, m) for f, p, h in PEAKS for m in ("inextensible", "elastic")]
+        else:  # the elastic run at 10 kN/m, f₉ (onset at 164 s) at dt/2, at N = 128 / dt/2, with the discrete gradient
+            jobs = [sets(1.0, 10000.0, 480.0, "elastic", *extra) for extra in (
+                ("time.dt=0.0025",), ("mesh.elements=128", "time.dt=0.0025"), ("time.scheme=discrete-gradient",))]
         with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.workers) as pool:
-            done["peaks"] = list(pool.map(_driven_peak, [(sets, tmp) for sets, _ in jobs]))
+            done[args.variants] = list(pool.map(_driven_peak, [(job, tmp) for job in jobs]))
         path.write_text(to_json(done) + "\n")
         return
     names = args.variants.split(",") if args.variants else [n for n in DAMPED if not n.endswith("_inextensible")]

@@ -329,7 +329,7 @@ def _driven_peak(args) -> dict:
     v = result.validity
     return {"overrides": list(sets), "max_abs_w9": float(abs(w9[i])), "t_max_abs_w9": float(t[i]),
             "late_max_abs_w9": float(late), "unstable": result.unstable, "onset": result.stability.get("onset"),
-            "max_growth": max(result.stability["growth"]), "wall_time": result.wall_time,
+            "growth": list(result.stability["growth"]), "wall_time": result.wall_time,
             **{k: v.get(k) for k in ("hanger_model", "first_slack_time", "min_hanger_ratio", "cables_slack",
                                      "min_cable_tension", "max_abs_theta")}}
 
