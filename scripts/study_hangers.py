@@ -4,7 +4,7 @@
     python scripts/study_hangers.py thresholds [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py map [--stiffness 2e6,2e5] [--workers 2] [--elements 64] [--dt 0.005]
     python scripts/study_hangers.py horizon [--t-end 480] [--workers 2] [--variants checks|checks2]
-    python scripts/study_hangers.py damped [--workers 2] [--variants driven_f9_120s,...|peaks|checks]
+    python scripts/study_hangers.py damped [--workers 2] [--variants driven_f9_120s,...|peaks|checks|backbone]
 
 ``tacoma``: mode 9 at 3.87 m over 120 s (cases/tacoma.toml) with the inextensible hangers
 and with elastic ones (MODEL.md §8; uniform k_h = 2e6 N/m², its ÷10 and ×10, the
@@ -40,7 +40,8 @@ into ``<out>/damped.json`` (variants already there are skipped).  The inextensib
 numbers they stand beside are docs/loads.md's (``*_inextensible`` variants rerun them).
 ``--variants peaks``: single driven runs of both models (``PEAKS``) for their vertical
 response, growth and validity; ``--variants checks``: the elastic run at 10 kN/m, f₉, again
-at dt/2, at N = 128 / dt/2 and with the discrete gradient.
+at dt/2, at N = 128 / dt/2 and with the discrete gradient; ``--variants backbone``: the
+frequency of the free undamped mode 9 with elastic hangers against its amplitude.
 """
 
 from __future__ import annotations
@@ -344,12 +345,16 @@ def damped(args) -> None:
     variant ``peaks``: single driven runs (``PEAKS``, both models, not stopped at the onset) with
     their largest |w̄₉|, its amplitude over the last 30 s, the growth and the validity."""
     sys.path.insert(0, str(ROOT / "scripts"))
-    from study_loads import DRIVEN, F9, _driven_peak, _threshold
+    from study_loads import DRIVEN, F9, _driven_peak, _threshold, backbone
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "damped.json"
     done = json.loads(path.read_text()) if path.exists() else {}
+    if args.variants == "backbone":  # the free undamped mode 9 of the elastic model, as docs/loads.md's backbone
+        done["backbone"] = backbone(sets=("hangers.model=elastic",))
+        path.write_text(to_json(done) + "\n")
+        return
     if args.variants in ("peaks", "checks"):
         import tempfile
         from concurrent.futures import ProcessPoolExecutor

@@ -418,9 +418,10 @@ def part_threshold_horizon(out: Path, workers: int, cache: str, lo: float, hi: f
     return {"f9": F9, "rows": rows}
 
 
-def backbone(amplitudes=(0.01, 0.5, 1.0, 1.5, 2.0), t_end: float = 30.0) -> list[dict]:
+def backbone(amplitudes=(0.01, 0.5, 1.0, 1.5, 2.0), t_end: float = 30.0, sets=()) -> list[dict]:
     """Free undamped vibration of mode 9 (Tacoma, N = 64, dt = 5 ms) at the amplitudes a [m]: the
-    frequency of w̄₉ [Hz] from its zero crossings over ``t_end`` s (the backbone of the resonance)."""
+    frequency of w̄₉ [Hz] from its zero crossings over ``t_end`` s (the backbone of the resonance);
+    ``sets``: more overrides (the hanger model)."""
     from femmelan.simulation import simulate
 
     rows = []
@@ -428,7 +429,7 @@ def backbone(amplitudes=(0.01, 0.5, 1.0, 1.5, 2.0), t_end: float = 30.0) -> list
         for a in amplitudes:
             case = load_case(ROOT / "cases" / "tacoma.toml", ["mesh.elements=64", "time.dt=0.005",
                              f"initial.amplitude={a}", f"time.t_end={t_end}", "output.interval=0.01",
-                             "output.fields=false", "output.xdmf=false"])
+                             "output.fields=false", "output.xdmf=false", *sets])
             path = Path(tmp) / "free.h5"
             simulate(case, output=path, overwrite=True)
             res = open_result(path)
