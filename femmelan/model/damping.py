@@ -12,8 +12,9 @@ The extensible hangers of MODEL.md §8 (massless cables on their own fields ``v�
 ``2 k_h``, a mode of the deck on fixed cables, so ``β 𝕂₀`` there would damp the bridge's
 modes many times over), and ``C`` on the cable rows would turn their algebraic equilibrium
 into a viscous law (dashpots in hangers that push while slack).  So the deck is damped as
-in the inextensible model, ``C = α 𝕄_d + β 𝕂₀ⁱⁿ`` on ``w, θ`` (:func:`deck_damping_operator`:
-the inextensible model's ``C`` on the same mesh, its DOFs placed on the deck fields), and
+in the inextensible model, ``C = α 𝕄_d + β 𝕂₀ⁱⁿ`` on ``w, θ`` (:attr:`Model.damping_operator`:
+the inextensible model's ``C`` on the same mesh, placed on the deck fields by
+:func:`on_deck_fields`), and
 the cables and hangers carry none.  With taut hangers the model's linear modes are those of
 the inextensible one to ``O(1/k_h)`` (MODEL.md §8), and so are their damping ratios.
 """
@@ -28,8 +29,7 @@ import numpy as np
 from ..actions import RayleighDamping
 from ..linalg import band_matvec_add, dot
 
-__all__ = ["DampingOperator", "damping_operator", "deck_damping_operator", "add_damping_force",
-           "add_damping_combination"]
+__all__ = ["DampingOperator", "damping_operator", "on_deck_fields", "add_damping_force", "add_damping_combination"]
 
 
 @nb.njit(cache=True)
@@ -81,10 +81,7 @@ class DampingOperator:
 
 
 def damping_operator(model, damping: RayleighDamping) -> DampingOperator:
-    """``C = α 𝕄 + β 𝕂₀`` of ``model`` (``𝕂₀`` its tangent at rest, rank-two part included);
-    for elastic hangers the deck's :func:`deck_damping_operator`."""
-    if model.elastic:
-        return deck_damping_operator(model, damping)
+    """``C = α 𝕄 + β 𝕂₀`` of ``model`` (``𝕂₀`` its tangent at rest, rank-two part included)."""
     K0 = model.tangent(np.zeros(model.space.n_dofs))
     band = damping.alpha * model.mass_band + damping.beta * K0.band
     keep = damping.beta * K0.kc != 0.0
@@ -96,27 +93,22 @@ def damping_operator(model, damping: RayleighDamping) -> DampingOperator:
     return DampingOperator(damping, np.ascontiguousarray(band), rows, weights)
 
 
-def deck_damping_operator(model, damping: RayleighDamping) -> DampingOperator:
-    """``C`` of the inextensible model on ``model``'s mesh, on ``model``'s deck fields ``w, θ``
-    (zero on every other field: the cables of the elastic hangers carry no damping)."""
-    from ..fem.space import DECK_FIELDS, HermiteSpace
-    from .model import Model
-
-    s = model.space
-    deck_space = HermiteSpace(s.L, s.n_elements, s.n_quad, DECK_FIELDS, s.mesh_nodes)
-    deck = damping_operator(Model(model.bridge, deck_space, gravity=model.gravity), damping)
-    # the deck's DOFs among the model's, in the deck's order (increasing: the band stays upper)
+def on_deck_fields(deck: DampingOperator, deck_space, space) -> DampingOperator:
+    """The operator ``deck`` of a deck space (fields ``w, θ``) placed on the deck fields of
+    ``space`` (same mesh), zero on its other fields (the cables of the elastic hangers)."""
+    # the deck's DOFs among the space's, in the deck's order (increasing: the band stays upper)
     at = np.empty(deck_space.n_dofs, dtype=np.int64)
     for name in ("w", "w_x", "theta", "theta_x"):
-        at[deck_space.dofs(name)] = s.dofs(name)
-    band = np.zeros((s.n_dofs, s.kd + 1))
+        at[deck_space.dofs(name)] = space.dofs(name)
+    band = np.zeros((space.n_dofs, space.kd + 1))
     kd = deck.band.shape[1] - 1
     for d in range(kd + 1):  # deck entry (i, i + d) is deck.band[i + d, kd − d]
         i = np.flatnonzero(deck.band[d:, kd - d])  # the band's storage holds zeros of DOFs that never couple
         gap = at[i + d] - at[i]
-        if np.any(gap > s.kd):
-            raise ValueError(f"deck damping does not fit the band of {s.fields}: DOF distance {gap.max()} > {s.kd}")
-        band[at[i + d], s.kd - gap] = deck.band[i + d, kd - d]
-    rows = np.zeros((deck.rows.shape[0], s.n_dofs))
+        if np.any(gap > space.kd):
+            raise ValueError(f"deck damping does not fit the band of {space.fields}: DOF distance {gap.max()} > "
+                             f"{space.kd}")
+        band[at[i + d], space.kd - gap] = deck.band[i + d, kd - d]
+    rows = np.zeros((deck.rows.shape[0], space.n_dofs))
     rows[:, at] = deck.rows
-    return DampingOperator(damping, band, rows, deck.weights)
+    return DampingOperator(deck.damping, band, rows, deck.weights)

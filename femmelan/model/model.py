@@ -62,8 +62,8 @@ class Model:
     The default terms are the deck beam, the dead load and the cables with inextensible
     hangers; ``cables=False`` drops the cables (H and A Ec/Lc), ``gravity=False`` the dead
     load (the beam-only limit of MODEL.md §6).  ``extra_terms`` are added to these.
-    ``damping``: Rayleigh damping ``C = α 𝕄 + β 𝕂₀`` (None: undamped; with elastic hangers on
-    the deck only, :func:`~femmelan.model.damping.deck_damping_operator`).
+    ``damping``: Rayleigh damping ``C = α 𝕄 + β 𝕂₀`` (None: undamped; with elastic hangers the
+    inextensible model's on the deck only, see :mod:`femmelan.model.damping`).
     ``hangers``: None or inextensible settings keep the hangers of MODEL.md §3; elastic
     settings replace the cable term by the cables on their own fields and the one-sided
     hangers of MODEL.md §8 (the space must have the fields ``v_plus``, ``v_minus``).
@@ -198,8 +198,13 @@ class Model:
         """``C = α 𝕄 + β 𝕂₀`` (:class:`~femmelan.model.damping.DampingOperator`), None if undamped."""
         if self.damping is None or not self.damping.active:
             return None
-        from .damping import damping_operator
+        from .damping import damping_operator, on_deck_fields
 
+        if self.elastic:  # the deck damped as in the inextensible model, the cables not (damping.py)
+            s = self.space
+            deck = Model(self.bridge, HermiteSpace(s.L, s.n_elements, s.n_quad, mesh_nodes=s.mesh_nodes),
+                         gravity=self.gravity)
+            return on_deck_fields(damping_operator(deck, self.damping), deck.space, s)
         return damping_operator(self, self.damping)
 
     def damping_force(self, V: np.ndarray) -> np.ndarray:
