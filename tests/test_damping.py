@@ -63,14 +63,19 @@ def test_a_free_vertical_mode_decays_with_its_rayleigh_ratio(modes, share, symme
     damping = RayleighDamping(alpha=2 * zeta * w_k * share, beta=2 * zeta * (1 - share) / w_k)
     assert damping.ratio(w_k) == pytest.approx(zeta, rel=1e-12)
     model = Model(BRIDGE, HermiteSpace(BRIDGE.L, N), damping=damping)
-    a = 1e-3 / np.abs(phi_k[model.space.dofs("w")]).max()  # 1 mm: linear
-    dt, period = 0.02, 2 * math.pi / w_k
+    assert free_decay_rate(model, phi_k, Md, w_k) == pytest.approx(zeta * w_k, rel=0.01)
+
+
+def free_decay_rate(model, phi_k, M, w_k, dt=0.02):
+    """The decay rate [1/s] of the mode ``phi_k`` (angular frequency ``w_k``) started at 1 mm
+    (linear), over four periods with Newmark, measured on its coordinate ``phi_kᵀ M U``."""
+    a = 1e-3 / np.abs(phi_k[model.space.dofs("w")]).max()
     state = initial_state(model, a * phi_k, 0 * phi_k)
     t, q = [], []
-    for s in stream(get_scheme("newmark").prepare(model, dt), state, 4 * period):
+    for s in stream(get_scheme("newmark").prepare(model, dt), state, 4 * 2 * math.pi / w_k):
         t.append(s.t)
-        q.append(phi_k @ Md @ s.U)
-    assert decay_rate(np.array(t), np.array(q), dt) == pytest.approx(zeta * w_k, rel=0.01)
+        q.append(phi_k @ M @ s.U)
+    return decay_rate(np.array(t), np.array(q), dt)
 
 
 def decay_rate(t, q, dt):
@@ -236,14 +241,7 @@ def test_a_vertical_mode_with_elastic_hangers_decays_at_the_rate_of_its_deck_dam
     at = deck_positions(deck_space, plain.space)
     sigma = phi_k[at] @ C @ phi_k[at] / (2 * phi_k @ M @ phi_k)
     model = Model(BRIDGE, elastic_space(BRIDGE.L, n), hangers=ELASTIC, damping=damping)
-    a = 1e-3 / np.abs(phi_k[w]).max()
-    dt, period = 0.02, 2 * math.pi / w_k
-    state = initial_state(model, a * phi_k, 0 * phi_k)
-    t, q = [], []
-    for s in stream(get_scheme("newmark").prepare(model, dt), state, 4 * period):
-        t.append(s.t)
-        q.append(phi_k @ M @ s.U)
-    assert decay_rate(np.array(t), np.array(q), dt) == pytest.approx(sigma, rel=0.01)
+    assert free_decay_rate(model, phi_k, M, w_k) == pytest.approx(sigma, rel=0.01)
 
 
 def elastic_balance(scheme, dt, t_end=10.0):

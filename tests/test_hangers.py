@@ -329,7 +329,6 @@ TACOMA = str(ROOT / "cases" / "tacoma.toml")
     (["hangers.model=elastic", "hangers.profile=hanger-length", "hangers.stiffness=3e6"], "hangers.profile"),
     (["hangers.model=elastic", "hangers.cable_mass=-1"], "hangers.cable_mass"),
     (["hangers.model=elastic", "solver.kind=modal"], "solver.kind = 'modal'"),
-    (["hangers.model=elastic", "damping.ratio=0.005", "damping.frequencies=[0.13033,0.69033]"], "[damping]"),
 ])
 def test_bad_hanger_input_exits_2_with_one_line(capsys, overrides, fragment):
     from femmelan.cli import main
