@@ -342,8 +342,10 @@ PEAKS = [(f, p, 480.0) for f in (1.0, 1.03) for p in (5260.0, 14444.0, 26000.0)]
 
 def damped(args) -> None:
     """Driven and free thresholds of the damped bridge with elastic hangers (``DAMPED``); the
-    variant ``peaks``: single driven runs (``PEAKS``, both models, not stopped at the onset) with
-    their largest |w̄₉|, its amplitude over the last 30 s, the growth and the validity."""
+    variants ``peaks`` and ``checks``: single driven runs (``PEAKS``, both models; the checks of
+    the elastic 10 kN/m run), not stopped at the onset, with their largest |w̄₉|, its amplitude
+    over the last 30 s, the growth and the validity; ``backbone``: the elastic mode 9's
+    frequency against its amplitude."""
     sys.path.insert(0, str(ROOT / "scripts"))
     from study_loads import DRIVEN, F9, _driven_peak, _threshold, backbone
 
@@ -359,15 +361,15 @@ def damped(args) -> None:
         import tempfile
         from concurrent.futures import ProcessPoolExecutor
 
-        def sets(f, p, h, model, *extra):
+        def driven_sets(f, p, h, model, *extra):
             return (f"load.0.frequency={F9 * f!r}", f"load.0.p={p}", f"time.t_end={h}", f"stability.horizon={h}",
                     "stability.stop_when_unstable=false", *(["hangers.model=elastic"] if model == "elastic" else []),
                     *extra)
 
         if args.variants == "peaks":
-            jobs = [sets(f, p, h, m) for f, p, h in PEAKS for m in ("inextensible", "elastic")]
+            jobs = [driven_sets(f, p, h, m) for f, p, h in PEAKS for m in ("inextensible", "elastic")]
         else:  # the elastic run at 10 kN/m, f₉ (onset at 164 s) at dt/2, at N = 128 / dt/2, with the discrete gradient
-            jobs = [sets(1.0, 10000.0, 480.0, "elastic", *extra) for extra in (
+            jobs = [driven_sets(1.0, 10000.0, 480.0, "elastic", *extra) for extra in (
                 ("time.dt=0.0025",), ("mesh.elements=128", "time.dt=0.0025"), ("time.scheme=discrete-gradient",))]
         with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.workers) as pool:
             done[args.variants] = list(pool.map(_driven_peak, [(job, tmp) for job in jobs]))
