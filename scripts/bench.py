@@ -17,7 +17,8 @@ factor the band, solve with three right-hand sides and apply Woodbury.  Last row
 
 ``--hangers``: the elastic one-sided hangers (MODEL.md §8, 8 DOFs per node, half-bandwidth
 13) against the inextensible model at the same N and dt, whole runs interleaved, with
-taut hangers (mode 9 at 0.3 m) and slack ones (the Tacoma case, mode 9 at 3.87 m).
+taut hangers (mode 9 at 0.3 m) and slack ones (the Tacoma case, mode 9 at 3.87 m), and
+the slack case with ζ = 0.5 % Rayleigh damping (on the deck of both models).
 """
 
 from __future__ import annotations
@@ -234,18 +235,21 @@ def modal_run(repeats: int) -> None:
           f"ratio {ivp['cpu'] / fast['cpu']:.1f} (CPU)")
 
 
-HANGER_RUNS = ((64, 0.01, 0.3), (64, 0.01, 3.87), (128, 0.005, 0.3), (128, 0.005, 3.87))
+#: (N, dt [s], amplitude [m], damped) of the hanger-model rows; damped: ζ = 0.5 % (``DAMPING``),
+#: on the deck of both models
+HANGER_RUNS = ((64, 0.01, 0.3, False), (64, 0.01, 3.87, False), (128, 0.005, 0.3, False), (128, 0.005, 3.87, False),
+               (64, 0.01, 3.87, True))
 
 
 def hanger_costs(repeats: int, t_end: float = 10.0) -> None:
     """Cost per step [ms] of the elastic-hanger model against the inextensible one: whole
     ``simulate`` runs (no output file) over ``t_end``, interleaved, medians of ``repeats``."""
     print(f"hanger models, cost per step over {t_end:g} s (median of {repeats}, interleaved)")
-    print(f"{'N':>5s} {'dt':>7s} {'a (m)':>6s} {'inextensible':>13s} {'elastic':>9s} {'ratio':>6s} "
+    print(f"{'N':>5s} {'dt':>7s} {'a (m)':>6s} {'damped':>6s} {'inextensible':>13s} {'elastic':>9s} {'ratio':>6s} "
           f"{'iter/step':>12s} {'max iter':>9s} {'slack max':>10s}")
-    for elements, dt, amplitude in HANGER_RUNS:
+    for elements, dt, amplitude, damped in HANGER_RUNS:
         sets = [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}", "output.interval=1.0",
-                f"initial.amplitude={amplitude}"]
+                f"initial.amplitude={amplitude}", *(DAMPING if damped else [])]
         cases = (load_case(None, sets), load_case(None, [*sets, "hangers.model=elastic"]))
         for case in cases:
             simulate(case)  # warm the kernel cache
@@ -257,7 +261,7 @@ def hanger_costs(repeats: int, t_end: float = 10.0) -> None:
         t_in, t_el = (statistics.median(v) * 1e3 for v in samples)
         r_in, r_el = results
         slack = _slack_fraction(cases[1])
-        print(f"{elements:5d} {dt:7.4f} {amplitude:6.2f} {t_in:10.3f} ms {t_el:6.3f} ms {t_el / t_in:6.2f} "
+        print(f"{elements:5d} {dt:7.4f} {amplitude:6.2f} {'yes' if damped else 'no':>6s} {t_in:10.3f} ms {t_el:6.3f} ms {t_el / t_in:6.2f} "
               f"{r_in.newton_iterations / r_in.steps:5.2f} {r_el.newton_iterations / r_el.steps:5.2f} "
               f"{r_in.max_newton_iterations:4d} {r_el.max_newton_iterations:4d} {slack:10.2f}")
 
