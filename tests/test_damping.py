@@ -3,7 +3,9 @@
 Truths: the modal damping ratio ζ_k = α/(2ω_k) + βω_k/2 of a linear mode (eigenpairs from
 an independent dense scipy eigensolve), the single-mode resonance formula for the
 steady amplitude under a harmonic load, the exact balance of the discrete gradient and
-the observed order 2 of the balance error of Newmark and generalized-α.
+the observed order 2 of the balance error of Newmark and generalized-α; with the elastic
+hangers of MODEL.md §8 (the deck damped as in the inextensible model), the decay of the
+modes of a dense condensed eigensolve and the balance with slack hangers.
 """
 import math
 
