@@ -33,8 +33,8 @@ with dt = 2.5 ms, with the discrete gradient, and at N = 128 / dt = 2.5 ms
 
 ``damped``: the damped bridge of docs/loads.md (cases/driven9.toml: ζ = 0.5 %, N = 64,
 dt = 5 ms) with elastic hangers (k_h = 2e6 N/m²; Rayleigh damping on the deck, as in the
-inextensible model): the driven threshold p_th [N/m] at f₉, 1.03, 0.98 and 0.96 f₉ (scan
-2..26 kN/m in 7 points, tol 250 N/m: docs/loads.md's scans; 0.98 and 0.96 f₉ at 480 s only) and the damped free-vibration threshold of
+inextensible model): the driven threshold p_th [N/m] at f₉, 1.03, 0.98, 0.96 and 0.94 f₉ (scan
+2..26 kN/m in 7 points, tol 250 N/m: docs/loads.md's scans; 0.98–0.94 f₉ at 480 s only) and the damped free-vibration threshold of
 mode 9 (p = 0, scan 1..8 m in 8 points, tol 5 cm), at the horizons 120, 240, 480 s,
 into ``<out>/damped.json`` (variants already there are skipped).  The inextensible
 numbers they stand beside are docs/loads.md's (``*_inextensible`` variants rerun them).
@@ -333,6 +333,7 @@ DAMPED = {f"{kind}_{tag}_{h}s{suffix}": (kind, factor, float(h), model)
           for kind, tag, factor, horizons in (("driven", "f9", 1.0, (120, 480, 240)),
                                               ("driven", "103", 1.03, (120, 480, 240)),
                                               ("driven", "098", 0.98, (480,)), ("driven", "096", 0.96, (480,)),
+                                              ("driven", "094", 0.94, (480,)),
                                               ("free", "f9", None, (120, 480, 240)))
           for h in horizons for suffix, model in (("", "elastic"), ("_inextensible", "inextensible"))}
 
