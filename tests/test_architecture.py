@@ -18,7 +18,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "femmelan"
 LAYERS = {
     "_version": 0, "bridge": 0, "case": 0, "case_mesh": 0, "case_arrays": 0, "actions": 0, "initial": 0,
     "criterion": 0,
-    "fem": 1, "banded": 1, "linalg": 1,
+    "fem": 1, "banded": 1, "banded_pivots": 1, "linalg": 1,
     "model": 2,
     "integrators": 3, "modal": 3,
     "monitors": 4, "io": 4,

@@ -77,7 +77,7 @@ def test_fixed_bandwidth_kernels_are_the_generic_ones(kd, columns):
     from femmelan.banded import _factor_any, _solve_any, band_cholesky, band_cholesky_solve
 
     rng = np.random.default_rng(kd + columns)
-    for n in (5 * kd, kd - 2):
+    for n in (5 * kd, 5 * kd + 1, kd + 1, kd + 2, kd - 2):
         band = random_band(n, kd, rng, 40.0)
         c, c_any = band.copy(), band.copy()
         assert band_cholesky(c, np.zeros(kd + 1)) and _factor_any(c_any, np.zeros(kd + 1))
@@ -92,3 +92,16 @@ def test_fixed_bandwidth_kernels_are_the_generic_ones(kd, columns):
             for i in range(max(0, j - kd), j + 1):
                 dense[i, j] = dense[j, i] = band[j, kd + i - j]
         np.testing.assert_allclose(dense @ X, R, rtol=0, atol=1e-11 * np.abs(R).max())
+
+
+def test_unrolled_factorizations_are_the_generator_output():
+    """``femmelan/banded_pivots.py`` is what ``scripts/gen_banded_pivots.py`` writes (no hand
+    edit, no stale copy); its bits are checked against the generic kernel above."""
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "gen_banded_pivots.py"
+    spec = importlib.util.spec_from_file_location("gen_banded_pivots", script)
+    generator = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(generator)
+    assert generator.TARGET.read_text() == generator.source()

@@ -96,13 +96,14 @@ def add_hanger_terms(U, geo, ell, res, band, with_band):
     kd = band.shape[1] - 1
     Ne = np.empty((n_q, 4))
     re = np.empty(16)
-    cf = np.empty(9)
-    Ke = np.empty((9, 4, 4))
+    nn = np.empty(10)
+    Ke = np.empty(90)
+    rows, cols, src = _scatter_pattern(pos, kd)
     for e in range(n_el):
         h = _element_values(geo, e, Ne)
         base = pos[0] * e
         re[:] = 0.0
-        Ke[:, :, :] = 0.0
+        Ke[:] = 0.0
         for q in range(n_q):
             w, th, vp, vm = _hanger_fields(U, base, pos, q, Ne)
             c = math.cos(th)
@@ -127,51 +128,75 @@ def add_hanger_terms(U, geo, ell, res, band, with_band):
             am = W * kk if em >= 0.0 else 0.0
             lc = ell * c
             # d₊ = (N, ℓ c N, −N, 0), d₋ = (N, −ℓ c N, 0, −N) on (w, θ, v₊, v₋)
-            cf[0] = ap + am
-            cf[1] = lc * (ap - am)
-            cf[2] = lc * lc * (ap + am) - W * ell * s * (hp - hm)
-            cf[3] = -ap
-            cf[4] = -am
-            cf[5] = -lc * ap
-            cf[6] = lc * am
-            cf[7] = ap
-            cf[8] = am
-            _accumulate_blocks(Ke, cf, Ne, q)
+            _shape_products(Ne, q, nn)
+            _accumulate_blocks(Ke, nn, ap + am, lc * (ap - am), lc * lc * (ap + am) - W * ell * s * (hp - hm),
+                               -ap, -am, -lc * ap, lc * am, ap, am)
         for a in range(16):
             res[base + pos[1 + a]] += re[a]
         if with_band:
-            _scatter_blocks(Ke, base, pos, kd, band)
+            _scatter_blocks(Ke, base, rows, cols, src, band)
 
 
 @nb.njit(cache=True, inline="always")
-def _accumulate_blocks(Ke, cf, Ne, q):
-    """``Ke[blk] += cf[blk] N Nᵀ`` at quadrature point q, upper triangle ``a <= b`` only (N Nᵀ
-    is symmetric, so is every block)."""
+def _shape_products(Ne, q, nn):
+    """``nn[b(b+1)/2 + a] = N_a N_b`` at quadrature point q, ``a <= b`` (the upper triangle of ``N Nᵀ``)."""
+    p = 0
     for bb in range(4):
         for a in range(bb + 1):
-            nn = Ne[q, a] * Ne[q, bb]
-            for blk in range(9):
-                Ke[blk, a, bb] += cf[blk] * nn
+            nn[p] = Ne[q, a] * Ne[q, bb]
+            p += 1
 
 
 @nb.njit(cache=True, inline="always")
-def _scatter_blocks(Ke, base, pos, kd, band):
-    """Add the nine 4 × 4 blocks ``Ke`` (field pairs ``_BLOCK_A``, ``_BLOCK_B``) of one element,
-    whose DOFs start at ``base``, to the upper band; each block holds its upper triangle
-    (:func:`_accumulate_blocks`), mirrored here for the blocks between two fields."""
+def _accumulate_blocks(Ke, nn, c0, c1, c2, c3, c4, c5, c6, c7, c8):
+    """``Ke[blk] += c_blk N Nᵀ`` for the nine blocks (``Ke[10 blk + pair]``, upper triangles);
+    the coefficients are scalars, not an array the stores could alias."""
+    for p in range(10):
+        x = nn[p]
+        Ke[p] += c0 * x
+        Ke[10 + p] += c1 * x
+        Ke[20 + p] += c2 * x
+        Ke[30 + p] += c3 * x
+        Ke[40 + p] += c4 * x
+        Ke[50 + p] += c5 * x
+        Ke[60 + p] += c6 * x
+        Ke[70 + p] += c7 * x
+        Ke[80 + p] += c8 * x
+
+
+@nb.njit(cache=True)
+def _scatter_pattern(pos, kd):
+    """Where the entries of the nine blocks go: for each, the element-local band row ``j``,
+    the band column ``kd + i − j`` (``i <= j``, the blocks between two fields mirrored
+    into the upper band) and its place in ``Ke`` (:func:`_accumulate_blocks`).  Every
+    entry of an element's band lands once, so the order of the scatter changes no bits."""
+    count = 0
+    for blk in range(9):
+        count += 10 if _BLOCK_A[blk] == _BLOCK_B[blk] else 16
+    rows = np.empty(count, dtype=np.int64)
+    cols = np.empty(count, dtype=np.int64)
+    src = np.empty(count, dtype=np.int64)
+    m = 0
     for blk in range(9):
         fa = 1 + 4 * _BLOCK_A[blk]
         fb = 1 + 4 * _BLOCK_B[blk]
-        same = fa == fb
         for bb in range(4):
-            j = base + pos[fb + bb]
-            for a in range(bb + 1 if same else 4):
-                i = base + pos[fa + a]
-                v = Ke[blk, a, bb] if a <= bb else Ke[blk, bb, a]
-                if i <= j:
-                    band[j, kd + i - j] += v
-                else:
-                    band[i, kd + j - i] += v
+            for a in range(bb + 1 if fa == fb else 4):
+                i = pos[fa + a]
+                j = pos[fb + bb]
+                lo, hi = min(a, bb), max(a, bb)
+                rows[m] = max(i, j)
+                cols[m] = kd + min(i, j) - max(i, j)
+                src[m] = 10 * blk + hi * (hi + 1) // 2 + lo
+                m += 1
+    return rows, cols, src
+
+
+@nb.njit(cache=True, inline="always")
+def _scatter_blocks(Ke, base, rows, cols, src, band):
+    """Add the nine blocks ``Ke`` of the element whose DOFs start at ``base`` to the upper band."""
+    for m in range(rows.size):
+        band[base + rows[m], cols[m]] += Ke[src[m]]
 
 
 @nb.njit(cache=True)
@@ -284,12 +309,13 @@ def add_hanger_discrete_gradient_tangent(U0, U1, geo, ell, band):
     n_el, n_q = k.shape
     kd = band.shape[1] - 1
     Ne = np.empty((n_q, 4))
-    cf = np.empty(9)
-    Ke = np.empty((9, 4, 4))
+    nn = np.empty(10)
+    Ke = np.empty(90)
+    rows, cols, src = _scatter_pattern(pos, kd)
     for e in range(n_el):
         h = _element_values(geo, e, Ne)
         base = pos[0] * e
-        Ke[:, :, :] = 0.0
+        Ke[:] = 0.0
         for q in range(n_q):
             w0, t0, vp0, vm0 = _hanger_fields(U0, base, pos, q, Ne)
             w1, t1, vp1, vm1 = _hanger_fields(U1, base, pos, q, Ne)
@@ -306,17 +332,10 @@ def add_hanger_discrete_gradient_tangent(U0, U1, geo, ell, band):
             qm = _quotient(e0m, e1m, kk)
             tm = 0.5 * (t0 + t1)
             lc = ell * math.cos(tm) * _sinc(0.5 * (t1 - t0))
-            cf[0] = ap + am
-            cf[1] = lc * (ap - am)
-            cf[2] = lc * lc * (ap + am) - W * ell * math.sin(tm) * (qp - qm)
-            cf[3] = -ap
-            cf[4] = -am
-            cf[5] = -lc * ap
-            cf[6] = lc * am
-            cf[7] = ap
-            cf[8] = am
-            _accumulate_blocks(Ke, cf, Ne, q)
-        _scatter_blocks(Ke, base, pos, kd, band)
+            _shape_products(Ne, q, nn)
+            _accumulate_blocks(Ke, nn, ap + am, lc * (ap - am), lc * lc * (ap + am) - W * ell * math.sin(tm) * (qp - qm),
+                               -ap, -am, -lc * ap, lc * am, ap, am)
+        _scatter_blocks(Ke, base, rows, cols, src, band)
 
 
 @nb.njit(cache=True)
