@@ -1,6 +1,6 @@
 """Benchmark of the FE core: cost per Newton iteration against N, whole runs, output cost.
 
-    python scripts/bench.py [--repeats 5] [--quick] [--processes] [--steps-only] [--hangers] [--runs]
+    python scripts/bench.py [--repeats 5] [--quick] [--processes] [--steps-only] [--hangers] [--runs] [--kernels]
 
 ``--runs``: the tables of the README's speed paragraph in one run: whole ``femmelan run``
 processes with the default output against none and against a bare compiled loop of the
@@ -19,6 +19,12 @@ factor the band, solve with three right-hand sides and apply Woodbury.  Last row
 13) against the inextensible model at the same N and dt, whole runs interleaved, with
 taut hangers (mode 9 at 0.3 m) and slack ones (the Tacoma case, mode 9 at 3.87 m), and
 the slack case with ζ = 0.5 % Rayleigh damping (on the deck of both models).
+
+``--kernels``: the pieces of one Newton iteration of both hanger models at a slack state
+(the Tacoma case after 3 s), each timed in a compiled loop (no call overhead), interleaved:
+the band factorization unrolled for the model's half-bandwidth against the generic loop
+(same bits) and LAPACK's ``dpbtrf`` (scipy, its call included), the substitutions, the
+nonlinear assembly and its hanger part, and the whole iteration.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 import scipy.linalg as sl
 
@@ -41,7 +48,9 @@ from femmelan.fem import HermiteSpace
 from femmelan.initial import ModalInitialData
 from femmelan.integrators import Newmark, initial_state
 from femmelan.integrators.newton import apply_constraints
+from femmelan.banded import band_cholesky, band_cholesky_solve, band_matvec_add
 from femmelan.linalg import LinearWorkspace, factor_solve_lowrank
+from femmelan.model import hanger_kernels
 from femmelan.model import Model
 from femmelan.simulation import simulate
 
@@ -324,6 +333,103 @@ def step_cost_table(repeats: int) -> None:
                                            for k, v in c.items()))
 
 
+@nb.njit
+def _repeat_factor(fn, chol, band, u, m):
+    for _ in range(m):
+        chol[:, :] = band
+        fn(chol, u)
+
+
+@nb.njit
+def _repeat_solve(chol, R, R0, m):
+    for _ in range(m):
+        R[:, :] = R0
+        band_cholesky_solve(chol, R)
+
+
+@nb.njit
+def _repeat_assembly(U, slots, res, band, b, kc, m):
+    for _ in range(m):
+        assembly.add_nonlinear(U, slots, res, band, b, kc, True)
+
+
+@nb.njit
+def _repeat_hangers(U, geo, ell, res, band, m):
+    for _ in range(m):
+        hanger_kernels.add_hanger_terms(U, geo, ell, res, band, True)
+
+
+@nb.njit
+def _repeat_iteration(U, A, slots, constrained, res, band, b, kc, x, chol, lu, ipiv, rhs, rhs_t, ints, chars, small,
+                      pivot_row, m):
+    for _ in range(m):
+        res[:] = 0.0
+        band[:, :] = A
+        band_matvec_add(A, U, res)
+        assembly.add_nonlinear(U, slots, res, band, b, kc, True)
+        apply_constraints(constrained, res, band, b)
+        factor_solve_lowrank(band, kc, b, res, x, chol, lu, ipiv, rhs, rhs_t, ints, chars, small, pivot_row)
+
+
+def kernel_costs(repeats: int, elements=(128, 512), inner: int = 20) -> None:
+    """The table of ``--kernels`` (µs per call: the median of ``repeats`` interleaved samples,
+    each the mean of ``inner`` calls in one compiled loop)."""
+    from femmelan.banded import _factor_any
+    from femmelan.integrators import get_scheme
+    from femmelan.runners import build_model
+
+    print(f"pieces of one Newton iteration at a slack state (Tacoma case at 3 s, dt = 10 ms), µs per call, "
+          f"median of {repeats} interleaved")
+    for n_el in elements:
+        for hangers in ("inextensible", "elastic"):
+            case = load_case(None, [f"mesh.elements={n_el}", "time.dt=0.01", f"hangers.model={hangers!r}"])
+            model = build_model(case)
+            state = initial_state(model, *case.initial.dof_vectors(model.space))
+            stepper = get_scheme("newmark").prepare(model, 0.01)
+            for _ in range(300):
+                state = stepper.step(state)
+            newton = stepper.newton
+            res, band, b, kc, x = (a.copy() for a in newton._arrays)
+            work = newton._work
+            U, A, slots = state.U.copy(), newton.A, model.slots
+            constrained = newton._constrained
+            res[:] = 0.0
+            band[:, :] = A
+            assembly.add_nonlinear(U, slots, res, band, b, kc, True)
+            apply_constraints(constrained, res, band, b)
+            tangent, kd = band.copy(), band.shape[1] - 1
+            chol, u = np.zeros_like(tangent), np.zeros(kd + 1)
+            chol[:, :] = tangent
+            band_cholesky(chol, u)
+            R0 = np.ascontiguousarray(np.column_stack([res, b[0], b[1]]))
+            R = R0.copy()
+            ab = np.ascontiguousarray(tangent.T)
+            hgeo, hell = slots[3]
+            pieces = {
+                "factor (unrolled)": lambda: _repeat_factor(band_cholesky, chol, tangent, u, inner),
+                "factor (generic loop)": lambda: _repeat_factor(_factor_any, chol, tangent, u, inner),
+                "factor (LAPACK dpbtrf)": lambda: [sl.cholesky_banded(ab, check_finite=False) for _ in range(inner)],
+                "substitutions (3 columns)": lambda: _repeat_solve(chol, R, R0, inner),
+                "nonlinear assembly": lambda: _repeat_assembly(U, slots, res, band, b, kc, inner),
+                "  its hanger part": lambda: _repeat_hangers(U, hgeo, hell, res, band, inner),
+                "whole iteration": lambda: _repeat_iteration(U, A, slots, constrained, res, band, b, kc, x, *work,
+                                                             inner),
+            }
+            for fn in pieces.values():
+                fn()  # compile
+            samples = {name: [] for name in pieces}
+            for _ in range(repeats):
+                for name, fn in pieces.items():
+                    t0 = time.perf_counter()
+                    fn()
+                    samples[name].append((time.perf_counter() - t0) / inner * 1e6)
+            med = {name: statistics.median(v) for name, v in samples.items()}
+            print(f"N = {n_el}, {hangers} (n = {model.space.n_dofs}, kd = {kd}): " + ", ".join(
+                f"{name} {t:.1f}" for name, t in med.items()))
+            print(f"    unrolled factor against the generic loop {med['factor (generic loop)'] / med['factor (unrolled)']:.2f}x, "
+                  f"against LAPACK {med['factor (LAPACK dpbtrf)'] / med['factor (unrolled)']:.2f}x")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
@@ -333,7 +439,11 @@ def main():
     parser.add_argument("--hangers", action="store_true", help="only the elastic-against-inextensible hanger table")
     parser.add_argument("--runs", action="store_true",
                         help="the README's tables: whole processes, iterations inside runs, batch throughput, modal run")
+    parser.add_argument("--kernels", action="store_true", help="only the pieces of one Newton iteration of both hanger models")
     args = parser.parse_args()
+    if args.kernels:
+        kernel_costs(max(args.repeats, 15))
+        return
     if args.hangers:
         hanger_costs(args.repeats)
         return
