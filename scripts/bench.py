@@ -252,25 +252,37 @@ HANGER_RUNS = ((64, 0.01, 0.3, False), (64, 0.01, 3.87, False), (128, 0.005, 0.3
 
 def hanger_costs(repeats: int, t_end: float = 10.0) -> None:
     """Cost per step [ms] of the elastic-hanger model against the inextensible one: whole
-    ``simulate`` runs (no output file) over ``t_end``, interleaved, medians of ``repeats``."""
-    print(f"hanger models, cost per step over {t_end:g} s (median of {repeats}, interleaved)")
+    ``simulate`` runs (no output file) over ``t_end``, interleaved, medians of ``repeats``;
+    CPU time (other processes' turns on a shared machine are not counted), less that of a
+    4-step run of the same case (the setup: model, cable equilibrium, projector).  The
+    ratio is the median of the per-repeat ratios (the two runs of a repeat back to back,
+    their order alternating): on a shared machine the slow samples come in bursts."""
+    print(f"hanger models, CPU time per step over {t_end:g} s (medians of {repeats}, interleaved; ratio: the median "
+          f"of the repeats' elastic / inextensible)")
     print(f"{'N':>5s} {'dt':>7s} {'a (m)':>6s} {'damped':>6s} {'inextensible':>13s} {'elastic':>9s} {'ratio':>6s} "
           f"{'iter/step':>12s} {'max iter':>9s} {'slack max':>10s}")
     for elements, dt, amplitude, damped in HANGER_RUNS:
         sets = [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}", "output.interval=1.0",
                 f"initial.amplitude={amplitude}", *(DAMPING if damped else [])]
         cases = (load_case(None, sets), load_case(None, [*sets, "hangers.model=elastic"]))
+        shorts = [case.with_values(time={"t_end": 4 * dt}) for case in cases]
         for case in cases:
             simulate(case)  # warm the kernel cache
         samples, results = ([], []), [None, None]
-        for _ in range(repeats):
-            for k, case in enumerate(cases):
+        for r in range(repeats):
+            for k in (0, 1) if r % 2 == 0 else (1, 0):  # alternate the order within a pair
+                case = cases[k]
+                c0 = time.process_time()
                 results[k] = simulate(case)
-                samples[k].append(results[k].wall_time / results[k].steps)
+                c1 = time.process_time()
+                setup = simulate(shorts[k])
+                c2 = time.process_time()
+                samples[k].append(((c1 - c0) - (c2 - c1)) / (results[k].steps - setup.steps))
         t_in, t_el = (statistics.median(v) * 1e3 for v in samples)
+        ratio = statistics.median(e / i for i, e in zip(*samples))  # paired: the two runs of one repeat
         r_in, r_el = results
         slack = _slack_fraction(cases[1])
-        print(f"{elements:5d} {dt:7.4f} {amplitude:6.2f} {'yes' if damped else 'no':>6s} {t_in:10.3f} ms {t_el:6.3f} ms {t_el / t_in:6.2f} "
+        print(f"{elements:5d} {dt:7.4f} {amplitude:6.2f} {'yes' if damped else 'no':>6s} {t_in:10.3f} ms {t_el:6.3f} ms {ratio:6.2f} "
               f"{r_in.newton_iterations / r_in.steps:5.2f} {r_el.newton_iterations / r_el.steps:5.2f} "
               f"{r_in.max_newton_iterations:4d} {r_el.max_newton_iterations:4d} {slack:10.2f}")
 
