@@ -17,43 +17,17 @@ runs: README, "Speed").
 
 from __future__ import annotations
 
-import math
-
 import numba as nb
 
-from .banded_pivots import factor_13, factor_7
+from .banded_pivots import factor_13, factor_7, factor_rows
 
 __all__ = ["band_cholesky", "band_cholesky_solve", "band_matvec_add"]
-
-
-@nb.njit(cache=True, inline="always")
-def _pivot(c, flat, u, j, inv, kd, width):
-    """Row ``j`` of ``U`` and the update of the trailing triangle it spans (``width`` rows)."""
-    for l in range(1, width + 1):  # row j of U: U[j, j+l] = B[j, j+l] / U[j, j]
-        v = c[j + l, kd - l] * inv
-        c[j + l, kd - l] = v
-        u[l] = v
-    for l2 in range(1, width + 1):  # B[j+l1, j+l2] -= U[j, j+l1] U[j, j+l2], l1 <= l2
-        u2 = u[l2]
-        row = (j + l2) * (kd + 1) + kd - l2  # flat index of c[j + l2, kd - l2], then + l1
-        for l1 in range(1, l2 + 1):
-            flat[row + l1] -= u[l1] * u2
 
 
 @nb.njit(cache=True)
 def _factor_any(c, u):
     """The right-looking banded Cholesky for any half-bandwidth (see :func:`band_cholesky`)."""
-    n, kd1 = c.shape
-    kd = kd1 - 1
-    flat = c.ravel()
-    for j in range(n):
-        d = c[j, kd]
-        if not d > 0.0:
-            return False
-        inv = 1.0 / math.sqrt(d)
-        c[j, kd] = inv
-        _pivot(c, flat, u, j, inv, kd, min(kd, n - 1 - j))
-    return True
+    return factor_rows(c, u, 0)
 
 
 def _band_solver(fixed_kd: int):

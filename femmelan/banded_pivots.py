@@ -16,14 +16,42 @@ import math
 
 import numba as nb
 
-__all__ = ["factor_7", "factor_13"]
+__all__ = ["factor_7", "factor_13", "factor_rows"]
+
+
+@nb.njit(cache=True, inline="always")
+def factor_rows(c, u, j):
+    """Pivots ``j`` to the end one at a time, for any half-bandwidth (``u``: a scratch row of
+    kd + 1): from ``j = 0`` the generic right-looking kernel of
+    :func:`femmelan.banded.band_cholesky`, here the rows within a band's width of the
+    end.  False if a pivot is not positive."""
+    n, kd1 = c.shape
+    kd = kd1 - 1
+    flat = c.ravel()
+    while j < n:
+        d = c[j, kd]
+        if not d > 0.0:
+            return False
+        inv = 1.0 / math.sqrt(d)
+        c[j, kd] = inv
+        width = min(kd, n - 1 - j)
+        for l in range(1, width + 1):
+            x = c[j + l, kd - l] * inv
+            c[j + l, kd - l] = x
+            u[l] = x
+        for l2 in range(1, width + 1):
+            u2 = u[l2]
+            row = (j + l2) * (kd + 1) + kd - l2
+            for l1 in range(1, l2 + 1):
+                flat[row + l1] -= u[l1] * u2
+        j += 1
+    return True
 
 
 @nb.njit(cache=True)
 def factor_7(c, u):
     """In-place banded Cholesky of ``c`` (n × 8); False if a pivot is not positive."""
     n = c.shape[0]
-    kd = 7
     flat = c.ravel()
     j = 0
     while j + 8 < n:  # pivots j, j + 1 with their whole trailing triangles
@@ -102,31 +130,13 @@ def factor_7(c, u):
         flat[p + 63] = flat[p + 63] - v7 * v8
         flat[p + 64] = flat[p + 64] - v8 * v8
         j += 2
-    while j < n:  # the last rows: one pivot at a time
-        d = c[j, kd]
-        if not d > 0.0:
-            return False
-        inv = 1.0 / math.sqrt(d)
-        c[j, kd] = inv
-        width = min(kd, n - 1 - j)
-        for l in range(1, width + 1):
-            x = c[j + l, kd - l] * inv
-            c[j + l, kd - l] = x
-            u[l] = x
-        for l2 in range(1, width + 1):
-            u2 = u[l2]
-            row = (j + l2) * (kd + 1) + kd - l2
-            for l1 in range(1, l2 + 1):
-                flat[row + l1] -= u[l1] * u2
-        j += 1
-    return True
+    return factor_rows(c, u, j)
 
 
 @nb.njit(cache=True)
 def factor_13(c, u):
     """In-place banded Cholesky of ``c`` (n × 14); False if a pivot is not positive."""
     n = c.shape[0]
-    kd = 13
     flat = c.ravel()
     j = 0
     while j + 14 < n:  # pivots j, j + 1 with their whole trailing triangles
@@ -298,21 +308,4 @@ def factor_13(c, u):
         flat[p + 195] = flat[p + 195] - v13 * v14
         flat[p + 196] = flat[p + 196] - v14 * v14
         j += 2
-    while j < n:  # the last rows: one pivot at a time
-        d = c[j, kd]
-        if not d > 0.0:
-            return False
-        inv = 1.0 / math.sqrt(d)
-        c[j, kd] = inv
-        width = min(kd, n - 1 - j)
-        for l in range(1, width + 1):
-            x = c[j + l, kd - l] * inv
-            c[j + l, kd - l] = x
-            u[l] = x
-        for l2 in range(1, width + 1):
-            u2 = u[l2]
-            row = (j + l2) * (kd + 1) + kd - l2
-            for l1 in range(1, l2 + 1):
-                flat[row + l1] -= u[l1] * u2
-        j += 1
-    return True
+    return factor_rows(c, u, j)

@@ -44,7 +44,18 @@ import numba as nb
 __all__ = [{names}]
 '''
 
-TAIL = '''    while j < n:  # the last rows: one pivot at a time
+ROWS = '''
+
+@nb.njit(cache=True, inline="always")
+def factor_rows(c, u, j):
+    """Pivots ``j`` to the end one at a time, for any half-bandwidth (``u``: a scratch row of
+    kd + 1): from ``j = 0`` the generic right-looking kernel of
+    :func:`femmelan.banded.band_cholesky`, here the rows within a band's width of the
+    end.  False if a pivot is not positive."""
+    n, kd1 = c.shape
+    kd = kd1 - 1
+    flat = c.ravel()
+    while j < n:
         d = c[j, kd]
         if not d > 0.0:
             return False
@@ -72,7 +83,6 @@ def factor_source(kd: int) -> str:
          f"def factor_{kd}(c, u):",
          f'    """In-place banded Cholesky of ``c`` (n × {s}); False if a pivot is not positive."""',
          "    n = c.shape[0]",
-         f"    kd = {kd}",
          "    flat = c.ravel()",
          "    j = 0",
          f"    while j + {s} < n:  # pivots j, j + 1 with their whole trailing triangles",
@@ -102,14 +112,14 @@ def factor_source(kd: int) -> str:
     for l1 in range(2, s + 1):  # the column beyond pivot j's reach: pivot j + 1's update only
         i = s * kd + l1
         L.append(f"        flat[p + {i}] = flat[p + {i}] - v{l1} * v{s}")
-    L.append("        j += 2")
-    return "\n".join(L) + "\n" + TAIL
+    L += ["        j += 2", "    return factor_rows(c, u, j)"]
+    return "\n".join(L) + "\n"
 
 
 def source() -> str:
     """The whole module."""
-    names = ", ".join(f'"factor_{kd}"' for kd in HALF_BANDWIDTHS)
-    return HEADER.format(kds=" and ".join(map(str, HALF_BANDWIDTHS)), names=names) + "".join(
+    names = ", ".join(f'"factor_{kd}"' for kd in HALF_BANDWIDTHS) + ', "factor_rows"'
+    return HEADER.format(kds=" and ".join(map(str, HALF_BANDWIDTHS)), names=names) + ROWS + "".join(
         factor_source(kd) for kd in HALF_BANDWIDTHS)
 
 
