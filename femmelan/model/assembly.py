@@ -54,7 +54,8 @@ def inactive_slots(space) -> dict:
     none = np.zeros((0, N.shape[0]))
     hangers = hanger_kernels.HangerGeometry(np.ascontiguousarray(N), np.ascontiguousarray(w),
                                             np.ascontiguousarray(space.element_lengths, dtype=float), none,
-                                            none.copy(), np.zeros(17, dtype=np.int64))
+                                            none.copy(), np.zeros(17, dtype=np.int64),
+                                            np.zeros((3, 0), dtype=np.int64))
     return {"cables": (geo, 0.0, 0.0, 0.0, P, np.empty((0, 0, kernels.QP_FIELDS))),
             "loads": loads.inactive_load_data(space),
             "free_cables": (geo, 0.0, 0.0),

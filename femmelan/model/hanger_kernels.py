@@ -44,6 +44,7 @@ class HangerGeometry(NamedTuple):
     k: np.ndarray  # (n_el, n_q) hanger stiffness k_h [N/m²]; (0, n_q): inactive
     delta0: np.ndarray  # (n_el, n_q) static stretch δ₀ = M g / (2 k_h) [m]
     pos: np.ndarray  # (17,) int64
+    scatter: np.ndarray  # (3, m) int64: where the tangent's block entries go (:func:`_scatter_pattern`)
 
 
 def hanger_geometry(space, k, delta0) -> HangerGeometry:
@@ -52,7 +53,8 @@ def hanger_geometry(space, k, delta0) -> HangerGeometry:
     _, w, N, _, _ = space.reference_quadrature()
     pos = np.concatenate([[space.dofs_per_node], *[space.local_dofs(f) for f in HANGER_FIELDS]]).astype(np.int64)
     arrays = (N, w, space.element_lengths, k, delta0)
-    return HangerGeometry(*(np.ascontiguousarray(a, dtype=float) for a in arrays), pos)
+    return HangerGeometry(*(np.ascontiguousarray(a, dtype=float) for a in arrays), pos,
+                          np.stack(_scatter_pattern(pos, space.kd)))
 
 
 # ------------------------------------------------------------------ hangers
@@ -93,12 +95,10 @@ def add_hanger_terms(U, geo, ell, res, band, with_band):
     """Add the hanger force to ``res`` and (if ``with_band``) its tangent to ``band``."""
     wr, k, d0, pos = geo[1], geo[3], geo[4], geo[5]
     n_el, n_q = k.shape
-    kd = band.shape[1] - 1
     Ne = np.empty((n_q, 4))
     re = np.empty(16)
     nn = np.empty(10)
     Ke = np.empty(90)
-    rows, cols, src = _scatter_pattern(pos, kd)
     for e in range(n_el):
         h = _element_values(geo, e, Ne)
         base = pos[0] * e
@@ -134,7 +134,7 @@ def add_hanger_terms(U, geo, ell, res, band, with_band):
         for a in range(16):
             res[base + pos[1 + a]] += re[a]
         if with_band:
-            _scatter_blocks(Ke, base, rows, cols, src, band)
+            _scatter_blocks(Ke, base, geo[6], band)
 
 
 @nb.njit(cache=True, inline="always")
@@ -169,7 +169,8 @@ def _scatter_pattern(pos, kd):
     """Where the entries of the nine blocks go: for each, the element-local band row ``j``,
     the band column ``kd + i − j`` (``i <= j``, the blocks between two fields mirrored
     into the upper band) and its place in ``Ke`` (:func:`_accumulate_blocks`).  Every
-    entry of an element's band lands once, so the order of the scatter changes no bits."""
+    entry of an element's band lands once, so the order of the scatter changes no bits.
+    Computed once per model (:attr:`HangerGeometry.scatter`)."""
     count = 0
     for blk in range(9):
         count += 10 if _BLOCK_A[blk] == _BLOCK_B[blk] else 16
@@ -193,10 +194,11 @@ def _scatter_pattern(pos, kd):
 
 
 @nb.njit(cache=True, inline="always")
-def _scatter_blocks(Ke, base, rows, cols, src, band):
-    """Add the nine blocks ``Ke`` of the element whose DOFs start at ``base`` to the upper band."""
-    for m in range(rows.size):
-        band[base + rows[m], cols[m]] += Ke[src[m]]
+def _scatter_blocks(Ke, base, scatter, band):
+    """Add the nine blocks ``Ke`` of the element whose DOFs start at ``base`` to the upper band
+    (``scatter``: rows, columns and sources of :func:`_scatter_pattern`)."""
+    for m in range(scatter.shape[1]):
+        band[base + scatter[0, m], scatter[1, m]] += Ke[scatter[2, m]]
 
 
 @nb.njit(cache=True)
@@ -307,11 +309,9 @@ def add_hanger_discrete_gradient_tangent(U0, U1, geo, ell, band):
     O(Δθ) off on the θ rows (where the mass dominates)."""
     wr, k, d0, pos = geo[1], geo[3], geo[4], geo[5]
     n_el, n_q = k.shape
-    kd = band.shape[1] - 1
     Ne = np.empty((n_q, 4))
     nn = np.empty(10)
     Ke = np.empty(90)
-    rows, cols, src = _scatter_pattern(pos, kd)
     for e in range(n_el):
         h = _element_values(geo, e, Ne)
         base = pos[0] * e
@@ -335,7 +335,7 @@ def add_hanger_discrete_gradient_tangent(U0, U1, geo, ell, band):
             _shape_products(Ne, q, nn)
             _accumulate_blocks(Ke, nn, ap + am, lc * (ap - am), lc * lc * (ap + am) - W * ell * math.sin(tm) * (qp - qm),
                                -ap, -am, -lc * ap, lc * am, ap, am)
-        _scatter_blocks(Ke, base, rows, cols, src, band)
+        _scatter_blocks(Ke, base, geo[6], band)
 
 
 @nb.njit(cache=True)
