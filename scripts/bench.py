@@ -47,8 +47,8 @@ from femmelan.case import load_case
 from femmelan.fem import HermiteSpace
 from femmelan.initial import ModalInitialData
 from femmelan.integrators import Newmark, initial_state
-from femmelan.integrators.newton import apply_constraints
-from femmelan.banded import band_cholesky, band_cholesky_solve, band_matvec_add
+from femmelan.integrators.newton import _assemble, apply_constraints
+from femmelan.banded import band_cholesky, band_cholesky_solve
 from femmelan.linalg import LinearWorkspace, factor_solve_lowrank
 from femmelan.model import hanger_kernels
 from femmelan.model import Model
@@ -180,6 +180,17 @@ def output_cost(repeats: int) -> None:
               f"{cli / none:9.3f} {out / none:12.3f} {cli / bare:9.3f}")
 
 
+def run_cpu_time(case, short):
+    """CPU seconds of ``simulate(case)`` less those of ``simulate(short)`` (the same case over
+    4 steps: model, projector, initial state), with both results."""
+    c0 = time.process_time()
+    result = simulate(case)
+    c1 = time.process_time()
+    setup = simulate(short)
+    c2 = time.process_time()
+    return (c1 - c0) - (c2 - c1), result, setup
+
+
 def in_run_iteration_costs(repeats: int) -> None:
     """CPU time per element of one Newton iteration inside whole runs (the run's CPU time,
     less that of a 4-step run of the same case (the setup), divided by its Newton
@@ -194,12 +205,8 @@ def in_run_iteration_costs(repeats: int) -> None:
         simulate(short)  # kernels loaded
         runs, isolated = [], []
         for _ in range(repeats):
-            c0 = time.process_time()
-            res = simulate(case)
-            c1 = time.process_time()
-            setup = simulate(short)
-            c2 = time.process_time()
-            runs.append(((c1 - c0) - (c2 - c1)) / (res.newton_iterations - setup.newton_iterations) / elements)
+            cpu, res, setup = run_cpu_time(case, short)
+            runs.append(cpu / (res.newton_iterations - setup.newton_iterations) / elements)
             isolated.append(newton_iteration_costs(elements, 1, clock=time.process_time)[0] / elements)
         a, b = statistics.median(runs), statistics.median(isolated)
         print(f"{elements:6d} {dt:6.3f} {t_end:6.0f} {res.newton_iterations / res.steps:9.2f} {a * 1e6:8.3f}us "
@@ -271,13 +278,8 @@ def hanger_costs(repeats: int, t_end: float = 10.0) -> None:
         samples, results = ([], []), [None, None]
         for r in range(repeats):
             for k in (0, 1) if r % 2 == 0 else (1, 0):  # alternate the order within a pair
-                case = cases[k]
-                c0 = time.process_time()
-                results[k] = simulate(case)
-                c1 = time.process_time()
-                setup = simulate(shorts[k])
-                c2 = time.process_time()
-                samples[k].append(((c1 - c0) - (c2 - c1)) / (results[k].steps - setup.steps))
+                cpu, results[k], setup = run_cpu_time(cases[k], shorts[k])
+                samples[k].append(cpu / (results[k].steps - setup.steps))
         t_in, t_el = (statistics.median(v) * 1e3 for v in samples)
         ratio = statistics.median(e / i for i, e in zip(*samples))  # paired: the two runs of one repeat
         r_in, r_el = results
@@ -372,15 +374,14 @@ def _repeat_hangers(U, geo, ell, res, band, m):
 
 
 @nb.njit
-def _repeat_iteration(U, A, slots, constrained, res, band, b, kc, x, chol, lu, ipiv, rhs, rhs_t, ints, chars, small,
-                      pivot_row, m):
+def _repeat_iteration(U, ws, rhs, m):
+    """One plain Newton iteration (``newton._assemble`` with the tangent, then the solve) ``m``
+    times; ``ws``: :attr:`~femmelan.integrators.newton.NewtonSystem.workspace`."""
     for _ in range(m):
-        res[:] = 0.0
-        band[:, :] = A
-        band_matvec_add(A, U, res)
-        assembly.add_nonlinear(U, slots, res, band, b, kc, True)
-        apply_constraints(constrained, res, band, b)
-        factor_solve_lowrank(band, kc, b, res, x, chol, lu, ipiv, rhs, rhs_t, ints, chars, small, pivot_row)
+        _assemble(U, U, ws[0], ws[1], rhs, ws[2], ws[3], ws[11], ws[12], ws[13], ws[14], False, ws[17], ws[18], True,
+                  ws[19], ws[9], ws[10])
+        factor_solve_lowrank(ws[12], ws[14], ws[13], ws[11], ws[15], ws[20], ws[21], ws[22], ws[23], ws[24], ws[25],
+                             ws[26], ws[27], ws[28])
 
 
 def kernel_costs(repeats: int, elements=(128, 512), inner: int = 20) -> None:
@@ -400,15 +401,11 @@ def kernel_costs(repeats: int, elements=(128, 512), inner: int = 20) -> None:
             stepper = get_scheme("newmark").prepare(model, 0.01)
             for _ in range(300):
                 state = stepper.step(state)
-            newton = stepper.newton
-            res, band, b, kc, x = (a.copy() for a in newton._arrays)
-            work = newton._work
-            U, A, slots = state.U.copy(), newton.A, model.slots
-            constrained = newton._constrained
-            res[:] = 0.0
-            band[:, :] = A
-            assembly.add_nonlinear(U, slots, res, band, b, kc, True)
-            apply_constraints(constrained, res, band, b)
+            ws, U, slots = stepper.newton.workspace, state.U.copy(), model.slots
+            res, band, b, kc = (a.copy() for a in ws[11:15])
+            rhs = np.zeros_like(U)
+            _assemble(U, U, ws[0], ws[1], rhs, slots, ws[3], res, band, b, kc, False, ws[17], ws[18], True, ws[19],
+                      ws[9], ws[10])  # the iteration's residual and tangent
             tangent, kd = band.copy(), band.shape[1] - 1
             chol, u = np.zeros_like(tangent), np.zeros(kd + 1)
             chol[:, :] = tangent
@@ -424,8 +421,7 @@ def kernel_costs(repeats: int, elements=(128, 512), inner: int = 20) -> None:
                 "substitutions (3 columns)": lambda: _repeat_solve(chol, R, R0, inner),
                 "nonlinear assembly": lambda: _repeat_assembly(U, slots, res, band, b, kc, inner),
                 "  its hanger part": lambda: _repeat_hangers(U, hgeo, hell, res, band, inner),
-                "whole iteration": lambda: _repeat_iteration(U, A, slots, constrained, res, band, b, kc, x, *work,
-                                                             inner),
+                "whole iteration": lambda: _repeat_iteration(U, ws, rhs, inner),
             }
             for fn in pieces.values():
                 fn()  # compile
