@@ -27,6 +27,7 @@ from femmelan import __version__
 from femmelan.bridge import PARAMETERS
 from femmelan.case import Case, load_case
 from femmelan.io import HDF5Writer, OutputExistsError, ResultFileError, open_result
+from femmelan.io import writer as writer_module
 from femmelan.monitors import Observer
 from femmelan.model import ENERGY_TERMS
 from femmelan.simulation import SimulationError, build_model, simulate
@@ -477,3 +478,48 @@ def test_stopped_run(tmp_path):
     result = open_result(path)
     assert result.status == "stopped by an observer"
     assert result.n_rows == len(result.step) and result.step[0] == 0 and result.step[-1] <= 15
+
+
+# ------------------------------------------------------------------ the background writer
+
+def test_background_blocks_write_the_same_file(tmp_path, run, monkeypatch):
+    """With a tiny cadence the rows go to disk in many blocks written by the writer's thread
+    (some rows wait while it is busy): the file and the index are those of the synchronous
+    writer (``flush_interval = 0``, the module's run), bit for bit."""
+    handed = []
+    submit = writer_module._BlockThread.submit
+    monkeypatch.setattr(writer_module._BlockThread, "submit",
+                        lambda self, block: handed.append(submit(self, block)) or handed[-1])
+    path = tmp_path / "run.h5"
+    simulate(load_case(None, [*OVERRIDES[:-1], "output.flush_interval=1e-6"]), output=path)
+    assert handed.count(True) >= 2
+    with h5py.File(path, "r") as new, h5py.File(run[0], "r") as old:
+        names = []
+        old.visititems(lambda name, obj: names.append(name) if isinstance(obj, h5py.Dataset) else None)
+        for name in names:
+            x, y = new[name][()], old[name][()]
+            assert x.dtype == y.dtype and x.shape == y.shape, name
+            assert x.tobytes() == y.tobytes(), name
+    assert path.with_suffix(".xdmf").read_text() == run[0].with_suffix(".xdmf").read_text()
+
+
+def test_background_write_error_is_raised_and_leaves_no_gap(tmp_path, monkeypatch):
+    """A block the thread cannot write raises in the run (here from the 3rd block on); no
+    later block is written, so the file holds complete rows 0 … k on the output grid."""
+    calls = {"blocks": 0}
+    append = writer_module.append_rows
+
+    def failing(ds, rows):
+        if ds.name == "/state/U":
+            calls["blocks"] += 1
+        if calls["blocks"] >= 3:
+            raise OSError("disk full (test)")
+        append(ds, rows)
+
+    monkeypatch.setattr(writer_module, "append_rows", failing)
+    path = tmp_path / "broken.h5"
+    with pytest.raises(OSError, match="disk full"):
+        simulate(load_case(None, [*OVERRIDES[:-1], "output.flush_interval=1e-6"]), output=path)
+    result = open_result(path)
+    assert 2 <= result.n_rows < ROWS
+    np.testing.assert_array_equal(result.step, EVERY * np.arange(result.n_rows))

@@ -191,7 +191,7 @@ def sample_validity(U, t, vd):
         records[c, 1 + i] = out[i]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)  # nogil: the writer's thread writes while the loop runs
 def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, fc, mass, stiffness, constrained,
             P_theta, P_w, max_theta, max_w, onset, level, horizon, stop_when_unstable, scratch, out, vd):
     """Up to ``n`` steps of size ``dt`` [s] from step ``step0`` (``t = step · dt``), in place on

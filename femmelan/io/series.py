@@ -17,7 +17,7 @@ from ..monitors.base import Row, RunInfo
 from . import xdmf as _xdmf
 from .layout import CABLE_FIELDS, CHECKPOINT_UNITS, FIELDS
 
-__all__ = ["Series", "series_of", "append_rows"]
+__all__ = ["Series", "RowBuffer", "series_of", "append_rows"]
 
 #: bytes per chunk of a per-row dataset (whole rows; a row larger than this is one chunk).  No
 #: compression: the float64 states, fields and ribbons gained 2–6 % from gzip (level 4 with
@@ -29,21 +29,21 @@ CHUNK_BYTES = 16384
 @dataclass(frozen=True)
 class Series:
     """One per-row dataset: its path, the shape of one row, dtype, units and one of two
-    getters; chunks of whole rows, about :data:`CHUNK_BYTES`, or one row each
+    sources; chunks of whole rows, about :data:`CHUNK_BYTES`, or one row each
     (``row_chunks``: the state a restart reads, so that its checksum covers that row
     alone), with Fletcher-32 checksums.
 
-    ``block``: the values of a block of rows at once, (rows, *shape), from the rows alone
-    (the writer computes them when it writes the block); or ``value``: one row's value,
-    taken when the row is handed out (an observer's running state: ``/validity``,
-    ``/checkpoint``)."""
+    ``get``: one row's value, taken when the row is handed out (from the :class:`Row`, or
+    an observer's running state: ``/validity``, ``/checkpoint``) into a :class:`RowBuffer`;
+    or ``derive``: the values of a block of rows at once, (rows, *shape), computed from the
+    buffer's columns when the block is written (nodal fields and ribbon from ``/state``)."""
 
     path: str
     shape: tuple[int, ...]
     dtype: Any
     units: str
-    block: Callable[[Sequence[Row]], np.ndarray] | None = None
-    value: Callable[[Row], Any] | None = None
+    get: Callable[[Row], Any] | None = None
+    derive: Callable[["RowBuffer"], np.ndarray] | None = None
     row_chunks: bool = False
     attrs: tuple[tuple[str, Any], ...] = ()
 
@@ -55,6 +55,38 @@ class Series:
         ds.attrs["units"] = self.units
         ds.attrs.update(dict(self.attrs))
         return ds
+
+
+class RowBuffer:
+    """Output rows held in memory until they are written: one array per :class:`Series`
+    with a ``get`` (rows as they come, grown by doubling), the derived ones computed per
+    block (:meth:`block`).  A value is copied into its column when the row is added, so
+    that later changes of the row's arrays (an observer reusing them) do not reach it."""
+
+    def __init__(self, series: Sequence[Series], capacity: int = 16):
+        self._taken = [s for s in series if s.get is not None]
+        self.columns = {s.path: np.empty((capacity, *s.shape), dtype=s.dtype) for s in self._taken}
+        self.n = 0
+
+    def __len__(self) -> int:
+        return self.n
+
+    def add(self, row: Row) -> None:
+        """Take the values of ``row``."""
+        k = self.n
+        if k == next(iter(self.columns.values())).shape[0]:
+            self.columns = {path: np.concatenate([c, np.empty_like(c)]) for path, c in self.columns.items()}
+        for s in self._taken:
+            self.columns[s.path][k] = s.get(row)
+        self.n = k + 1
+
+    def column(self, path: str) -> np.ndarray:
+        """The values of the rows taken so far, (rows, *shape)."""
+        return self.columns[path][: self.n]
+
+    def block(self, series: Series) -> np.ndarray:
+        """The values of ``series`` for the rows taken so far, (rows, *shape)."""
+        return self.column(series.path) if series.get is not None else series.derive(self)
 
 
 def append_rows(ds: h5py.Dataset, rows: np.ndarray) -> None:
@@ -77,14 +109,14 @@ class _BlockValues:
         self.x = np.asarray(space.nodes, dtype=float)
         self.fields = _fields_of(space)
         self.dofs = {name: space.dofs(dof) for name, (_, dof, _) in self.fields.items()}
-        self._rows = None
+        self._key = None
         self._cache: dict[str, np.ndarray] = {}
 
-    def block(self, rows: Sequence[Row]) -> dict[str, np.ndarray]:
+    def block(self, rows: RowBuffer) -> dict[str, np.ndarray]:
         """The nodal fields (rows, n) by field name and the ribbon's points (rows, 2n, 3)
-        and point data (rows, 2n) by dataset path, of the block ``rows``."""
-        if self._rows is not rows:
-            states = {name: np.stack([np.asarray(r.U if name == "U" else r.V) for r in rows]) for name in ("U", "V")}
+        and point data (rows, 2n) by dataset path, of the rows of ``rows``."""
+        if self._key != (id(rows), rows.n):
+            states = {name: rows.column(f"/state/{name}") for name in ("U", "V")}
             cache = {name: states[what][:, self.dofs[name]] for name, (what, _, _) in self.fields.items()}
             w, theta = cache["w"], cache["theta"]
             plus, minus = _xdmf.edge_deflections(w, theta, self.ell)
@@ -94,13 +126,8 @@ class _BlockValues:
                 _xdmf.ATTRIBUTES["theta"]: np.concatenate([theta, theta], axis=1),
                 _xdmf.ATTRIBUTES["deflection"]: np.concatenate([plus, minus], axis=1),
             })
-            self._cache, self._rows = cache, rows
+            self._cache, self._key = cache, (id(rows), rows.n)
         return self._cache
-
-
-def _stacked(get: Callable[[Row], Any]) -> Callable[[Sequence[Row]], np.ndarray]:
-    """A :attr:`Series.block` that stacks one value per row."""
-    return lambda rows: np.stack([np.asarray(get(r)) for r in rows])
 
 
 def _fields_of(space) -> dict[str, tuple[str, str, str]]:
@@ -146,35 +173,34 @@ def series_of(run: RunInfo, fields: bool, xdmf: bool,
     layout = (("dof_names", _dof_names(space)),)
     nan = np.full(n_dofs, math.nan)
     series = [
-        Series("/state/U", (n_dofs,), f64, "m, -, rad, rad/m per node", _stacked(lambda r: r.U), None, True, layout),
-        Series("/state/V", (n_dofs,), f64, "m/s, 1/s, rad/s, rad/(m s) per node", _stacked(lambda r: r.V), None,
-               True, layout),
+        Series("/state/U", (n_dofs,), f64, "m, -, rad, rad/m per node", lambda r: r.U, None, True, layout),
+        Series("/state/V", (n_dofs,), f64, "m/s, 1/s, rad/s, rad/(m s) per node", lambda r: r.V, None, True,
+               layout),
         Series("/state/A", (n_dofs,), f64, "m/s^2, 1/s^2, rad/s^2, rad/(m s^2) per node",
-               _stacked(lambda r: r.A if r.A is not None else nan), None, True, layout),
-        Series("/modal/w", (projector.modes_w,), f64, "m", _stacked(lambda r: r.w_modal)),
-        Series("/modal/theta", (projector.modes_theta,), f64, "rad", _stacked(lambda r: r.theta_modal)),
+               lambda r: r.A if r.A is not None else nan, None, True, layout),
+        Series("/modal/w", (projector.modes_w,), f64, "m", lambda r: r.w_modal),
+        Series("/modal/theta", (projector.modes_theta,), f64, "rad", lambda r: r.theta_modal),
     ]
-    series += [Series(f"/energy/{term}", (), f64, "J", _stacked(lambda r, term=term: r.energy[term]))
+    series += [Series(f"/energy/{term}", (), f64, "J", lambda r, term=term: r.energy[term])
                for term in (*_energy_terms(run.model), "total", *FLOW_TERMS)]
     if fields:
-        series += [Series(f"/fields/{name}", (n,), f64, units, lambda rows, name=name: values.block(rows)[name])
+        series += [Series(f"/fields/{name}", (n,), f64, units, derive=lambda rows, name=name: values.block(rows)[name])
                    for name, (_, _, units) in values.fields.items()]
     if xdmf:
         units = {_xdmf.POINTS: "m", **{path: {"w": "m", "theta": "rad", "deflection": "m"}[name]
                                        for name, path in _xdmf.ATTRIBUTES.items()}}
         series += [Series(path, (2 * n, 3) if path == _xdmf.POINTS else (2 * n,), f64, unit,
-                          lambda rows, path=path: values.block(rows)[path])
+                          derive=lambda rows, path=path: values.block(rows)[path])
                    for path, unit in units.items()]
     for source in row_data:
         series += [Series(path, shape, dtype, units,
-                          value=lambda r, path=path, source=source: source.row_values()[path])
+                          get=lambda r, path=path, source=source: source.row_values()[path])
                    for path, (shape, dtype, units) in source.row_columns().items()]
     if checkpoint is not None:
         cp = _CheckpointValues(checkpoint)
         for name, value in checkpoint().items():
             value = np.asarray(value)
             series.append(Series(f"/checkpoint/{name}", value.shape, value.dtype, CHECKPOINT_UNITS.get(name, "-"),
-                                 value=lambda r, name=name: cp.get(r, name)))
-    series += [Series("/step", (), np.int64, "-", _stacked(lambda r: r.step)),
-               Series("/time", (), f64, "s", _stacked(lambda r: r.t))]
+                                 get=lambda r, name=name: cp.get(r, name)))
+    series += [Series("/step", (), np.int64, "-", lambda r: r.step), Series("/time", (), f64, "s", lambda r: r.t)]
     return series

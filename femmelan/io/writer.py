@@ -17,6 +17,11 @@ Output that costs next to nothing: rows are kept in memory and written in blocks
 ``set_extent`` + write per dataset per block; the file is flushed and the XDMF index
 rewritten at most once per ``flush_interval`` seconds of wall-clock time (and at the end,
 on failure, on an interrupt or a signal, since :meth:`HDF5Writer.finish` always runs).
+The blocks of the cadence are written by a background thread (:class:`_BlockThread`, one
+block at a time; the run's compiled time loop releases the GIL, so the writing overlaps
+the stepping on another core); :meth:`HDF5Writer.flush`, :meth:`~HDF5Writer.finish` and
+``flush_interval = 0`` write in the caller's thread, after the block in flight.  The file's
+content is the same either way (the block's values are taken when each row is handed out).
 Crash safety: a block is written dataset by dataset with ``/time`` last and then
 ``flush()``, in the default (earliest) HDF5 file format without SWMR, so a file whose
 writer was killed opens normally and holds every flushed row: a SIGKILL loses at most
@@ -30,6 +35,8 @@ import json
 import logging
 import math
 import os
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Callable
@@ -42,16 +49,11 @@ from ..monitors.base import Observer, Row, RunInfo
 from . import xdmf as _xdmf
 from .layout import REJECTION_COLUMNS, OutputExistsError, ResultFileError
 from .provenance import now, to_json, versions
-from .series import Series, append_rows, series_of
+from .series import RowBuffer, Series, append_rows, series_of
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["HDF5Writer"]
-
-
-def _kept(value):
-    """A value taken when its row is handed out: arrays copied (an observer may reuse them)."""
-    return value.copy() if isinstance(value, np.ndarray) else value
 
 
 def _exists(path: Path) -> OutputExistsError:
@@ -100,13 +102,13 @@ class HDF5Writer(Observer):
         self.row_data: list = []
         self._file: h5py.File | None = None
         self._series: list[tuple[Series, h5py.Dataset]] = []
-        self._now_only: list[Series] = []  # the series whose values are taken at update
         self._rejections: dict[str, h5py.Dataset] = {}
         self._index: _xdmf.XdmfIndex | None = None
         self.n_rows = 0
         self.flush_interval = float(flush_interval)
-        self._pending: list[tuple[Row, list]] = []  # buffered rows and the values taken at their update
+        self._pending: RowBuffer | None = None  # the rows not yet handed to the file (made at start)
         self._last_flush = -math.inf  # the first row goes to disk at once
+        self._thread: _BlockThread | None = None  # writes the cadence's blocks (started with the file)
 
     def _refuse_existing(self) -> None:
         for p in _siblings(self.path, self.xdmf):
@@ -138,7 +140,7 @@ class HDF5Writer(Observer):
             self._write_static(f, run)
             layout = series_of(run, self.fields, self.xdmf, self.checkpoint, self.row_data)
             self._series = [(s, s.create(f)) for s in layout]
-            self._now_only = [s for s in layout if s.value is not None]
+            self._pending = RowBuffer(layout)
             for group, n_modes in (("w", run.projector.modes_w), ("theta", run.projector.modes_theta)):
                 f["modal"][group].attrs["k"] = np.arange(1, n_modes + 1, dtype=np.int64)
             self._create_rejections(f)
@@ -214,49 +216,57 @@ class HDF5Writer(Observer):
             f.close()
             raise
         self._file, self._series, self.n_rows = f, series, rows
-        self._now_only = [s for s, _ in series if s.value is not None]
+        self._pending = RowBuffer([s for s, _ in series])
         if self.xdmf:
             self._index = _xdmf.XdmfIndex(self.xdmf_path, self.path.name, run.model.space.n_nodes)
             self._index.extend(times)
         logger.info("continuing %s after row %d (step %d)", self.path, cp.row, cp.step)
 
     def update(self, state, row: Row | None) -> bool:
-        """Buffer ``row`` (if any: a copy of its arrays, and the values observers hold only
-        now); write the buffer when ``flush_interval`` has passed."""
+        """Buffer ``row`` (if any: its values, and those observers hold only now, copied
+        into the :class:`RowBuffer`); write the buffer when ``flush_interval`` has passed."""
         if row is not None and self._file is not None:
-            kept = Row(row.t, row.step, np.array(row.U, dtype=float), np.array(row.V, dtype=float),
-                       np.array(row.w_modal), np.array(row.theta_modal), dict(row.energy),
-                       None if row.A is None else np.array(row.A, dtype=float))
-            now_only = [_kept(s.value(row)) for s in self._now_only]
-            self._pending.append((kept, now_only))
+            self._pending.add(row)
             if time.monotonic() - self._last_flush >= self.flush_interval:
-                self.flush()
+                if self.flush_interval > 0.0 and self._hand_off():
+                    self._last_flush = time.monotonic()
+                elif self.flush_interval <= 0.0:
+                    self.flush()
         return False
+
+    def _hand_off(self) -> bool:
+        """Give the buffered rows to the background thread if it is idle (else they wait
+        for the next row); False if it was busy.  Re-raises the thread's error, if any."""
+        if self._thread is None:
+            self._thread = _BlockThread(self._write_block, name=f"femmelan-writer-{self.path.name}")
+        if not self._thread.submit(self._pending):
+            return False
+        self._pending = RowBuffer([s for s, _ in self._series])
+        return True
 
     def flush(self) -> None:
         """Write the buffered rows (each dataset's block at once, ``/time`` last), flush the
-        file, rewrite the XDMF index."""
+        file, rewrite the XDMF index; in this thread, after the block in flight (if any)."""
         if self._file is None:
             return
-        if self._pending:
-            rows = [kept for kept, _ in self._pending]
-            k = 0  # the next value taken at update time
-            for series, ds in self._series:
-                if series.value is None:
-                    block = series.block(rows)
-                else:
-                    block = np.stack([np.asarray(now_only[k], dtype=series.dtype) for _, now_only in self._pending])
-                    k += 1
-                append_rows(ds, block)
-            times = [float(r.t) for r in rows]
-            self.n_rows += len(self._pending)
-            self._pending = []
-            self._file.flush()
-            if self._index is not None:
-                self._index.extend(times)
-        else:
-            self._file.flush()
+        if self._thread is not None:
+            self._thread.wait()
+        pending, self._pending = self._pending, RowBuffer([s for s, _ in self._series])
+        self._write_block(pending)
         self._last_flush = time.monotonic()
+
+    def _write_block(self, pending: RowBuffer) -> None:
+        """Append the rows of ``pending`` (each dataset's block at once, ``/time`` last),
+        flush the file and rewrite the XDMF index (if rows were written)."""
+        if not len(pending):
+            self._file.flush()
+            return
+        for series, ds in self._series:
+            append_rows(ds, pending.block(series))
+        self._file.flush()
+        self.n_rows += len(pending)
+        if self._index is not None:
+            self._index.extend(pending.column("/time").tolist())
 
     def rejected(self, rejection) -> None:
         """Append a :class:`~femmelan.runners.Rejection` to ``/rejections`` (flushed with the next block)."""
@@ -273,13 +283,17 @@ class HDF5Writer(Observer):
         f = self._file
         if f is None:
             return
-        self.flush()
-        f.attrs["status"] = str(status)
-        f.attrs["summary"] = to_json(summary)
-        f.attrs["finished"] = now()
-        f.flush()
-        f.close()
-        self._file = None
+        try:
+            self.flush()
+            f.attrs["status"] = str(status)
+            f.attrs["summary"] = to_json(summary)
+            f.attrs["finished"] = now()
+            f.flush()
+        finally:
+            if self._thread is not None:
+                self._thread.stop()
+            f.close()
+            self._file = None
         logger.info("closed %s: %s, %d rows", self.path, status, self.n_rows)
 
     # ----- static content -----
@@ -301,3 +315,77 @@ class HDF5Writer(Observer):
             bridge.attrs[name] = float(value)
             bridge.attrs[f"units/{name}"] = unit
         bridge.attrs["derived"] = list(case.bridge.derived())
+
+
+#: signals blocked in the writer's thread (Ctrl-C and the termination signals of a run)
+_MAIN_THREAD_SIGNALS = {getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGALRM")
+                        if hasattr(signal, name)}
+
+
+class _BlockThread:
+    """One background thread that runs ``write(block)`` for one block at a time.
+
+    :meth:`submit` never waits: it hands a block over only when the thread is idle.  An
+    exception of ``write`` is kept and raised in the caller's thread by every later
+    :meth:`submit` or :meth:`wait` (no later block is written: the file keeps the rows
+    before it, as after a kill).  The thread blocks the signals a run stops on, so that they
+    reach the main thread (whose handlers only set flags,
+    :func:`~femmelan.runners.base.stop_on_signals`) and no write of the thread is
+    interrupted."""
+
+    def __init__(self, write: Callable[[RowBuffer], None], name: str):
+        self._write = write
+        self._block: RowBuffer | None = None
+        self._error: BaseException | None = None
+        self._stopping = False
+        self._cond = threading.Condition()
+        self._thread = threading.Thread(target=self._main, name=name, daemon=True)
+        self._thread.start()
+
+    def _main(self) -> None:
+        if hasattr(signal, "pthread_sigmask"):
+            signal.pthread_sigmask(signal.SIG_BLOCK, _MAIN_THREAD_SIGNALS)
+        while True:
+            with self._cond:
+                while self._block is None and not self._stopping:
+                    self._cond.wait()
+                if self._block is None:
+                    return
+                block = self._block
+            try:
+                self._write(block)
+            except BaseException as err:  # noqa: BLE001 -- raised in the caller's thread
+                with self._cond:
+                    self._error = err
+            with self._cond:
+                self._block = None
+                self._stopping = self._stopping or self._error is not None
+                self._cond.notify_all()
+
+    def _raise(self) -> None:
+        if self._error is not None:  # for good: no later block may leave a gap in the rows
+            raise self._error
+
+    def submit(self, block: RowBuffer) -> bool:
+        """Hand ``block`` to the thread if it is idle (True), else leave it (False)."""
+        with self._cond:
+            self._raise()
+            if self._block is not None or self._stopping:
+                return False
+            self._block = block
+            self._cond.notify_all()
+            return True
+
+    def wait(self) -> None:
+        """Return when the block in flight (if any) is written; raise its error."""
+        with self._cond:
+            while self._block is not None:
+                self._cond.wait()
+            self._raise()
+
+    def stop(self) -> None:
+        """End the thread after the block in flight."""
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        self._thread.join()
