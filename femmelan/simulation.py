@@ -29,7 +29,7 @@ from typing import Iterable
 
 from .case import Case
 from .monitors import EnergyMonitor, Observer
-from .runners import (FERun, ModalRun, Rejection, RestartError, Result, SimulationError, Terminated, build_model,
+from .runners import (FERun, Rejection, RestartError, Result, SimulationError, Terminated, build_model,
                       build_scheme)
 
 logger = logging.getLogger(__name__)
@@ -152,7 +152,12 @@ def simulate(case: Case, output: str | Path | None = None, observers: Iterable[O
 
         writer = HDF5Writer(output, xdmf=case.output.xdmf, fields=case.output.fields, overwrite=overwrite,
                             resume=checkpoint, flush_interval=case.output.flush_interval)
-    run = ModalRun(case) if case.solver.kind == "modal" else FERun(case)
+    if case.solver.kind == "modal":
+        from .runners.modal import ModalRun  # with scipy.integrate, which an FE run does not need
+
+        run = ModalRun(case)
+    else:
+        run = FERun(case)
     energy = EnergyMonitor()
     others: list[Observer] = [energy]
     if writer is not None:

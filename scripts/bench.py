@@ -1,6 +1,6 @@
 """Benchmark of the FE core: cost per Newton iteration against N, whole runs, output cost.
 
-    python scripts/bench.py [--repeats 5] [--quick] [--processes] [--steps-only] [--hangers] [--runs] [--kernels]
+    python scripts/bench.py [--repeats 5] [--quick] [--processes] [--steps-only] [--hangers] [--runs] [--kernels] [--writer]
 
 ``--runs``: the tables of the README's speed paragraph in one run: whole ``femmelan run``
 processes with the default output against none and against a bare compiled loop of the
@@ -19,6 +19,9 @@ factor the band, solve with three right-hand sides and apply Woodbury.  Last row
 13) against the inextensible model at the same N and dt, whole runs interleaved, with
 taut hangers (mode 9 at 0.3 m) and slack ones (the Tacoma case, mode 9 at 3.87 m), and
 the slack case with ζ = 0.5 % Rayleigh damping (on the deck of both models).
+
+``--writer``: in one process, runs with the default output written by the writer's
+background thread, with the same blocks written in the run's own thread, and without output.
 
 ``--kernels``: the pieces of one Newton iteration of both hanger models at a slack state
 (the Tacoma case after 3 s), each timed in a compiled loop (no call overhead), interleaved:
@@ -178,6 +181,40 @@ def output_cost(repeats: int) -> None:
         cli, out, none, bare = (statistics.median(samples[v]) for v in ("cli", "output", "none", "bare"))
         print(f"{elements:6d} {dt:6.3f} {t_end:6.0f} {cli:11.2f} s {out:12.2f} s {none:8.2f} s {bare:8.2f} s "
               f"{cli / none:9.3f} {out / none:12.3f} {cli / bare:9.3f}")
+
+
+def writer_cost(repeats: int, runs=((64, 0.01, 120.0), (512, 0.01, 120.0))) -> None:
+    """The writer's background thread against the same blocks written in the run's thread:
+    ``simulate`` in this process with the default output, with the output's blocks written
+    synchronously (``HDF5Writer._hand_off`` replaced by :meth:`~HDF5Writer.flush`, i.e. the
+    writer before the thread), and without output; interleaved, wall-time medians."""
+    from femmelan.io import writer as writer_module
+
+    def synchronous(self):
+        self.flush()
+        return True
+
+    threaded = writer_module.HDF5Writer._hand_off
+    print(f"output written by the writer's thread against in the run's thread (one process, wall time, "
+          f"median of {repeats}, interleaved)")
+    print(f"{'N':>6s} {'dt':>6s} {'t_end':>6s} {'thread':>9s} {'in run':>9s} {'no output':>10s} "
+          f"{'thread/none':>12s} {'in run/none':>12s}")
+    for elements, dt, t_end in runs:
+        case = load_case(None, [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}"])
+        samples = {v: [] for v in ("thread", "in run", "none")}
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "run.h5"
+            simulate(case)  # compile / load the kernels
+            for _ in range(repeats):
+                for variant in samples:
+                    writer_module.HDF5Writer._hand_off = synchronous if variant == "in run" else threaded
+                    t0 = time.perf_counter()
+                    simulate(case, output=None if variant == "none" else out, overwrite=True)
+                    samples[variant].append(time.perf_counter() - t0)
+            writer_module.HDF5Writer._hand_off = threaded
+        thread, sync, none = (statistics.median(samples[v]) for v in samples)
+        print(f"{elements:6d} {dt:6.3f} {t_end:6.0f} {thread:7.3f} s {sync:7.3f} s {none:8.3f} s "
+              f"{thread / none:12.3f} {sync / none:12.3f}")
 
 
 def run_cpu_time(case, short):
@@ -448,7 +485,12 @@ def main():
     parser.add_argument("--runs", action="store_true",
                         help="the README's tables: whole processes, iterations inside runs, batch throughput, modal run")
     parser.add_argument("--kernels", action="store_true", help="only the pieces of one Newton iteration of both hanger models")
+    parser.add_argument("--writer", action="store_true",
+                        help="only the writer's background thread against blocks written in the run's thread")
     args = parser.parse_args()
+    if args.writer:
+        writer_cost(args.repeats)
+        return
     if args.kernels:
         kernel_costs(max(args.repeats, 15))
         return

@@ -209,3 +209,27 @@ def test_long_modules_say_why_they_are_one():
             long.append(f"{module}: {n} lines")
     assert not long, (f"modules over {MAX_LINES} lines without a sentence in the first docstring saying why "
                       "they must be one module ('... one module because ...'):\n" + "\n".join(long))
+
+
+def test_a_finite_element_run_does_not_import_the_modal_integrators(tmp_path):
+    """``femmelan run`` of the FE Tacoma case in a fresh interpreter leaves ``scipy.integrate``
+    (about 0.2 s of a process's start) and the modal integrators unimported; a modal run of
+    the same case imports them (the check sees them when they are there)."""
+    import subprocess
+    import sys
+
+    case = PACKAGE.parent / "cases" / "tacoma.toml"
+    script = """
+import sys
+from femmelan.cli import main
+args = ["run", {case!r}, "-o", {out!r}, "--no-progress", "--set", "time.t_end=0.02", "--set", "mesh.elements=8"]
+assert main(args + {extra!r}) == 0
+print(sorted(m for m in ("scipy.integrate", "femmelan.modal.solver", "femmelan.modal.dop853") if m in sys.modules))
+"""
+    imported = {}
+    for kind, extra in (("fe", []), ("modal", ["--set", "solver.kind=modal"])):
+        code = script.format(case=str(case), out=str(tmp_path / f"{kind}.h5"), extra=extra)
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        imported[kind] = done.stdout.strip().splitlines()[-1]
+    assert imported["fe"] == "[]"
+    assert imported["modal"] == "['femmelan.modal.dop853', 'femmelan.modal.solver', 'scipy.integrate']"
