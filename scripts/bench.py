@@ -399,9 +399,9 @@ def _repeat_solve(chol, R, R0, m):
 
 
 @nb.njit
-def _repeat_assembly(U, slots, res, band, b, kc, m):
+def _repeat_assembly(U, slots, res, band, b, kc, m, with_band=True):
     for _ in range(m):
-        assembly.add_nonlinear(U, slots, res, band, b, kc, True)
+        assembly.add_nonlinear(U, slots, res, band, b, kc, with_band)
 
 
 @nb.njit
@@ -457,6 +457,7 @@ def kernel_costs(repeats: int, elements=(128, 512), inner: int = 20) -> None:
                 "factor (LAPACK dpbtrf)": lambda: [sl.cholesky_banded(ab, check_finite=False) for _ in range(inner)],
                 "substitutions (3 columns)": lambda: _repeat_solve(chol, R, R0, inner),
                 "nonlinear assembly": lambda: _repeat_assembly(U, slots, res, band, b, kc, inner),
+                "  its residual alone": lambda: _repeat_assembly(U, slots, res, band, b, kc, inner, False),
                 "  its hanger part": lambda: _repeat_hangers(U, hgeo, hell, res, band, inner),
                 "whole iteration": lambda: _repeat_iteration(U, ws, rhs, inner),
             }
