@@ -30,6 +30,7 @@ import numpy as np
 
 from .actions import LineLoad
 from .case import Case
+from .defaults import INFLUENCE_QUANTITIES
 from .integrators.equilibrium import EquilibriumError, Increment, solve_equilibrium
 from .integrators.newton import apply_constraints
 from .linalg import BandedLowRank
@@ -44,14 +45,8 @@ __all__ = ["StaticResult", "solve_static", "static_summary", "static_loads", "li
 #: points per element at which the extremes of w and θ are searched (ends included)
 SAMPLES_PER_ELEMENT = 16
 
-#: quantities an influence line can tabulate: name -> (summary key, unit)
-QUANTITIES = {
-    "w_mid": ("w_mid", "m"), "w_max": ("w_max", "m"), "w_min": ("w_min", "m"),
-    "theta_mid": ("theta_mid", "rad"), "theta_max": ("theta_max", "rad"), "theta_min": ("theta_min", "rad"),
-    "theta_maxabs": ("theta_maxabs", "rad"),
-    "tension_plus": ("tension_increment_plus", "N"), "tension_minus": ("tension_increment_minus", "N"),
-    "h_min": ("h_min", "N/m"),
-}
+#: quantities an influence line can tabulate: name -> (summary key, unit) (:mod:`femmelan.defaults`)
+QUANTITIES = INFLUENCE_QUANTITIES
 
 
 def static_loads(case: Case) -> tuple[LineLoad, ...]:

@@ -16,7 +16,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "femmelan"
 
 #: the layer of each top-level module or package of femmelan, lowest first; imports go down only
 LAYERS = {
-    "_version": 0, "bridge": 0, "case": 0, "case_mesh": 0, "case_arrays": 0, "actions": 0, "initial": 0,
+    "_version": 0, "defaults": 0, "bridge": 0, "case": 0, "case_mesh": 0, "case_arrays": 0, "actions": 0, "initial": 0,
     "criterion": 0,
     "fem": 1, "banded": 1, "banded_pivots": 1, "linalg": 1,
     "model": 2,
@@ -211,10 +211,12 @@ def test_long_modules_say_why_they_are_one():
                       "they must be one module ('... one module because ...'):\n" + "\n".join(long))
 
 
-def test_a_finite_element_run_does_not_import_the_modal_integrators(tmp_path):
+def test_a_finite_element_run_does_not_import_the_modal_integrators_nor_the_studies(tmp_path):
     """``femmelan run`` of the FE Tacoma case in a fresh interpreter leaves ``scipy.integrate``
-    (about 0.2 s of a process's start) and the modal integrators unimported; a modal run of
-    the same case imports them (the check sees them when they are there)."""
+    (about 0.2 s of a process's start), the modal integrators and the studies and analyses
+    (about 60 ms: the parsers take their defaults from :mod:`femmelan.defaults`) unimported;
+    a modal run of the same case imports the modal integrators (the check sees them when they
+    are there)."""
     import subprocess
     import sys
 
@@ -225,11 +227,13 @@ from femmelan.cli import main
 args = ["run", {case!r}, "-o", {out!r}, "--no-progress", "--set", "time.t_end=0.02", "--set", "mesh.elements=8"]
 assert main(args + {extra!r}) == 0
 print(sorted(m for m in ("scipy.integrate", "femmelan.modal.solver", "femmelan.modal.dop853") if m in sys.modules))
+print(sorted(m for m in sys.modules if m.startswith(("femmelan.studies", "femmelan.stability", "femmelan.static"))))
 """
     imported = {}
     for kind, extra in (("fe", []), ("modal", ["--set", "solver.kind=modal"])):
         code = script.format(case=str(case), out=str(tmp_path / f"{kind}.h5"), extra=extra)
         done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-        imported[kind] = done.stdout.strip().splitlines()[-1]
+        imported[kind], analyses = done.stdout.strip().splitlines()[-2:]
+        assert analyses == "[]", kind
     assert imported["fe"] == "[]"
     assert imported["modal"] == "['femmelan.modal.dop853', 'femmelan.modal.solver', 'scipy.integrate']"

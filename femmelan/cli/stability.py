@@ -33,8 +33,7 @@ def parse_amplitudes(text: str) -> tuple[float, float]:
 
 def add_parsers(sub) -> None:
     """Add ``growth`` and ``floquet`` to ``femmelan``'s subparsers."""
-    from ..stability.chart import DEFAULTS
-    from ..stability.growth import DEFAULT_WORST_MODES
+    from ..defaults import CHART as DEFAULTS, WORST_MODES as DEFAULT_WORST_MODES
 
     p = sub.add_parser("growth", help="linear torsional criterion: growth of θ along the case's vertical motion "
                                       "(worst case over unit-energy data, fastest mode)")

@@ -15,7 +15,7 @@ __all__ = ["add_parsers", "cmd_static"]
 
 def add_parsers(sub) -> None:
     """Add ``static`` to ``femmelan``'s subparsers."""
-    from ..static import QUANTITIES
+    from ..defaults import INFLUENCE_QUANTITIES as QUANTITIES
 
     p = command(sub, "static", cmd_static,
                 "static equilibrium under the case's time-independent loads (Newton with load increments)")

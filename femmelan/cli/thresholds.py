@@ -40,7 +40,7 @@ def add_parsers(sub) -> None:
 
 
 def _search_arguments(p: argparse.ArgumentParser) -> None:
-    from ..studies.threshold import DEFAULT_RANGE, DEFAULT_SCAN
+    from ..defaults import THRESHOLD_RANGE as DEFAULT_RANGE, THRESHOLD_SCAN as DEFAULT_SCAN
 
     p.add_argument("--solver", choices=("fe", "modal"), help="solver (default: the case's solver.kind)")
     default_range = f"{DEFAULT_RANGE[0]:g}:{DEFAULT_RANGE[1]:g}"

@@ -23,6 +23,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from ..case import Case, CaseError
+from ..defaults import CHART
 from .floquet import find_tongues
 from .orbits import OrbitError
 
@@ -30,8 +31,8 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["Chart", "floquet_chart", "stability_chart", "orbit_family", "hanger_slack_amplitude", "DEFAULTS"]
 
-#: defaults of the chart parameters (amplitudes in m)
-DEFAULTS = {"lo": 0.0, "hi": 10.0, "points": 41, "tol": 1e-6, "xtol": 1e-3, "steps": 128}
+#: defaults of the chart parameters (amplitudes in m; :mod:`femmelan.defaults`)
+DEFAULTS = CHART
 
 
 def hanger_slack_amplitude(case: Case, mode: int) -> float:

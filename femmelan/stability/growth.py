@@ -37,6 +37,7 @@ import numpy as np
 
 from ..case import Case, CaseError
 from ..criterion import watched_modes
+from ..defaults import WORST_MODES
 from ..integrators import NewtonError, initial_state
 from ..modal.projection import SineProjector
 from ..runners import build_model, build_scheme
@@ -47,7 +48,7 @@ logger = logging.getLogger(__name__)
 __all__ = ["growth", "GrowthResult", "GrowthError", "DEFAULT_WORST_MODES"]
 
 #: torsional modes spanning the initial data of the worst case (b) by default
-DEFAULT_WORST_MODES = 16
+DEFAULT_WORST_MODES = WORST_MODES
 
 
 class GrowthError(RuntimeError):

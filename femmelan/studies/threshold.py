@@ -46,6 +46,7 @@ from typing import Any, Callable, Generator, Iterable, Sequence
 import numpy as np
 
 from ..case import Case
+from ..defaults import THRESHOLD_RANGE, THRESHOLD_SCAN
 from .cache import RunCache
 from . import slack as slack_search
 from .executors import executor_workers
@@ -57,9 +58,9 @@ logger = logging.getLogger(__name__)
 __all__ = ["scan_and_bisect", "threshold", "stability_map", "ThresholdResult", "StabilityMap", "expected_rounds",
            "DEFAULT_RANGE", "DEFAULT_SCAN"]
 
-#: default amplitude range [m] and scan points of a threshold search (spacing 0.25 m)
-DEFAULT_RANGE = (0.25, 10.0)
-DEFAULT_SCAN = 40
+#: default amplitude range [m] and scan points of a threshold search (spacing 0.25 m; :mod:`femmelan.defaults`)
+DEFAULT_RANGE = THRESHOLD_RANGE
+DEFAULT_SCAN = THRESHOLD_SCAN
 
 _EPS = 1e-9  # relative slack of the bracket-width test (floating-point interior points)
 
