@@ -50,11 +50,13 @@ from femmelan.case import load_case
 from femmelan.fem import HermiteSpace
 from femmelan.initial import ModalInitialData
 from femmelan.integrators import Newmark, initial_state
-from femmelan.integrators.newton import _assemble, apply_constraints
+from femmelan.integrators import forcing, loop
+from femmelan.integrators.newton import _assemble, apply_constraints, solve_in
 from femmelan.banded import band_cholesky, band_cholesky_solve
 from femmelan.linalg import LinearWorkspace, factor_solve_lowrank
 from femmelan.model import hanger_kernels
 from femmelan.model import Model
+from femmelan.monitors import Observer
 from femmelan.simulation import simulate
 
 from bench_modal import compare_methods  # scripts/bench_modal.py (scripts/ is on sys.path when run as a script)
@@ -476,6 +478,139 @@ def kernel_costs(repeats: int, elements=(128, 512), inner: int = 20) -> None:
                   f"against LAPACK {med['factor (LAPACK dpbtrf)'] / med['factor (unrolled)']:.2f}x")
 
 
+class _LastState(Observer):
+    """Keeps the last state a run hands out (rows only)."""
+
+    every_step = False
+
+    def update(self, state, row):
+        self.state = state
+        return False
+
+
+@nb.njit
+def _repeat_advance(m, step0, dt, U, V, A, data, vd):
+    """``m`` steps of the run's compiled loop from ``(U, V, A)`` (in place)."""
+    (kind, params, workspaces, stages, stage_dt, fc, mass, stiffness, constrained, wt, max_theta, max_w,
+     onset, level, horizon, stop, scratch, out) = data
+    loop.advance(m, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, fc, mass, stiffness,
+                 constrained, wt, max_theta, max_w, onset, level, horizon, False, scratch, out, vd)
+    vd[14][0] = 0
+
+
+@nb.njit
+def _repeat_stage(m, kind, p, ws, t, dt, U0, V0, A0, scratch, mass, stiffness, constrained, fc):
+    """``m`` times the same stage from ``(U0, V0, A0)``: predictor, Newton, corrector, flow;
+    returns the Newton iterations of one."""
+    its = 0
+    for _ in range(m):
+        status, its = loop._stage(kind, p, ws, t, dt, U0, V0, A0, scratch[3], scratch[4], scratch[5], scratch[6],
+                                  scratch[7], mass, stiffness, constrained, fc)
+    return its
+
+
+@nb.njit
+def _repeat_newton(m, U0, U_guess, U, rhs, ws):
+    """``m`` times Newton from the same first guess (``newton_solve``: its iterations and the
+    residual-only assembly that accepts the last one)."""
+    for _ in range(m):
+        U[:] = U_guess
+        solve_in(U0, U, rhs, ws)
+
+
+@nb.njit
+def _repeat_watch(m, U, t, P_theta, P_w, max_theta, max_w, onset, level, horizon):
+    for _ in range(m):
+        loop.watch(U, t, P_theta, P_w, max_theta, max_w, onset, level, horizon)
+
+
+@nb.njit
+def _repeat_watch_rows(m, U, t, wt, max_theta, max_w, onset, level, horizon):
+    for _ in range(m):
+        loop.watch_rows(U, t, wt[0], wt[1], wt[2], wt[3], wt[4], max_theta, max_w, onset, level, horizon)
+
+
+@nb.njit
+def _repeat_validity(m, U, t, vd):
+    for _ in range(m):
+        vd[14][0] = 0
+        loop.sample_validity(U, t, vd)
+    vd[14][0] = 0
+
+
+def step_parts(repeats: int, runs=((64, 0.01), (512, 0.01)), inner: int = 40) -> None:
+    """The table of ``--step-parts``: one step of the compiled time loop broken down, µs per
+    call, medians of ``repeats`` interleaved samples (each the mean of ``inner`` calls in one
+    compiled loop), at the state of the Tacoma case after 3 s (hangers slack: the case's
+    Newton counts): the loop's step with and without the validity monitor's sampling, its
+    stage (predictor, Newton, corrector, energy flow), Newton alone from the stage's first
+    guess, one plain Newton iteration (assembly with tangent + solve), the criterion's watch
+    (:func:`~femmelan.integrators.loop.watch_rows`, and the plain :func:`~femmelan.integrators.loop.watch`
+    over every DOF it replaces in the loop) and one validity check (made every ``every``-th step)."""
+    from femmelan.runners import FERun
+    from femmelan.monitors import EnergyMonitor
+
+    print(f"one step of the compiled loop, broken down (Tacoma case at 3 s, Newmark), µs per call, median of {repeats}")
+    for n_el, dt in runs:
+        case = load_case(None, [f"mesh.elements={n_el}", f"time.dt={dt}", "time.t_end=3.0"])
+        run, last = FERun(case), _LastState()
+        run.execute([last], EnergyMonitor())
+        state, data, vd = last.state, run._loop, run._vd
+        every = int(vd[15])
+        kind, params, workspaces, stages, stage_dt, fc, mass, stiffness, constrained = data[:9]
+        wt, max_theta, max_w, onset, level, horizon = data[9:15]
+        scratch = data[16]
+        P_theta, P_w = run.monitor.P_theta, run.monitor.P_w
+        ws, p, h = workspaces[stages[0]], params[stages[0]], stage_dt[0]
+        U0, V0, A0 = (np.array(a, dtype=float) for a in (state.U, state.V, state.A))
+        # the stage's first guess and right-hand side, as _stage makes them
+        U_guess, V_tmp, U_pred, rhs = (np.empty_like(U0) for _ in range(4))
+        load = forcing.external_at(fc, loop._stage_time(kind, p, state.t, h))
+        loop.predict(kind, p, h, U0, V0, A0, U_guess, V_tmp, U_pred, rhs, mass, stiffness, load, constrained)
+        U_work = np.empty_like(U0)
+        plain = _repeat_iteration
+        U_it, rhs_it = U0.copy(), np.zeros_like(U0)
+        no_vd = loop.NO_SAMPLING
+        U_m, V_m, A_m = (np.empty_like(U0) for _ in range(3))
+
+        def advance(vd_used):  # the same `inner` steps from the state at 3 s each time
+            U_m[:], V_m[:], A_m[:] = U0, V0, A0
+            _repeat_advance(inner, state.step, dt, U_m, V_m, A_m, data, vd_used)
+
+        pieces = {
+            "loop step, validity sampled": lambda: advance(vd),
+            "loop step, no sampling": lambda: advance(no_vd),
+            "stage": lambda: _repeat_stage(inner, kind, p, ws, state.t, h, U0, V0, A0, scratch, mass, stiffness,
+                                           constrained, fc),
+            "Newton (newton_solve)": lambda: _repeat_newton(inner, U0, U_guess, U_work, rhs, ws),
+            "one plain iteration": lambda: plain(U_it, ws, rhs_it, inner),
+            "watch": lambda: _repeat_watch_rows(inner, U0, state.t, wt, max_theta.copy(), max_w.copy(),
+                                                onset.copy(), level, horizon),
+            "  plain watch (all DOFs)": lambda: _repeat_watch(inner, U0, state.t, P_theta, P_w, max_theta.copy(),
+                                                              max_w.copy(), onset.copy(), level, horizon),
+            "validity check": lambda: _repeat_validity(inner, U0, state.t, vd),
+        }
+        for fn in pieces.values():
+            fn()  # compile
+        its = _repeat_stage(1, kind, p, ws, state.t, h, U0, V0, A0, scratch, mass, stiffness, constrained, fc)
+        samples = {name: [] for name in pieces}
+        for _ in range(repeats):
+            for name, fn in pieces.items():
+                t0 = time.perf_counter()
+                fn()
+                samples[name].append((time.perf_counter() - t0) / inner * 1e6)
+        med = {name: statistics.median(v) for name, v in samples.items()}
+        step, stage, newton = med["loop step, no sampling"], med["stage"], med["Newton (newton_solve)"]
+        print(f"N = {n_el}, dt = {dt} ({its} Newton iterations in the timed stage; a check every {every} steps): "
+              + ", ".join(f"{name} {t:.1f}" for name, t in med.items()))
+        print(f"    of the step without sampling: Newton {newton / step:.0%}, its {its} plain iterations "
+              f"{its * med['one plain iteration'] / step:.0%}, the rest of the stage (predictor, corrector, flow) "
+              f"{(stage - newton) / step:.0%}, watch {med['watch'] / step:.0%}, the loop's own work (copies, "
+              f"finiteness) {(step - stage - med['watch']) / step:.0%}; sampling adds "
+              f"{(med['loop step, validity sampled'] - step) / step:+.1%} (one check / every = "
+              f"{med['validity check'] / every / step:.1%})")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
@@ -488,7 +623,11 @@ def main():
     parser.add_argument("--kernels", action="store_true", help="only the pieces of one Newton iteration of both hanger models")
     parser.add_argument("--writer", action="store_true",
                         help="only the writer's background thread against blocks written in the run's thread")
+    parser.add_argument("--step-parts", action="store_true", help="only one step of the compiled loop, broken down")
     args = parser.parse_args()
+    if args.step_parts:
+        step_parts(max(args.repeats, 15))
+        return
     if args.writer:
         writer_cost(args.repeats)
         return

@@ -106,9 +106,10 @@ def test_batched_kernels_equal_the_scalar_ones():
         a = [np.zeros(P_theta.shape[0]), np.zeros(P_w.shape[0]), np.full(4, np.nan)]
         b = [x.copy() for x in a]
         fired_a = loop.watch(U[1], 0.5, P_theta, P_w, *a, level, 1.0)
-        fired_b = lanes.watch_t(U[1], 0.5, np.ascontiguousarray(P_theta.T), np.ascontiguousarray(P_w.T), *b, level,
-                                  1.0, np.zeros(16))
+        table = loop.watch_table(P_theta, P_w)
+        fired_b = loop.watch_rows(U[1], 0.5, *table, *b, level, 1.0)
         assert fired_a == fired_b and all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b))
+    assert table[0].size < n and table[2].size < n  # the columns of the other field are left out
 
 
 #: damping and a moving, eccentric, pulsating load: every forcing part of the compiled stage
@@ -132,7 +133,7 @@ def test_compiled_loop_is_the_python_step(scheme, forced):
     out = np.zeros(5, np.int64)
     data = loop.chunk_data(stepper)
     loop.advance(30, 0, run.dt, U, V, A, *data, run.model.mass_band, run.model.stiffness_band,
-                 run.space.constrained.astype(np.int64), m.P_theta, m.P_w, m.max_theta, m.max_w, m.onset, 1e9, 10.0,
+                 run.space.constrained.astype(np.int64), m.table, m.max_theta, m.max_w, m.onset, 1e9, 10.0,
                  False, np.zeros((8, run.space.n_dofs)), out, loop.NO_SAMPLING)
     D, W = data[5][11][:2]
     for _ in range(30):  # on the grid t = step · dt, as the runner's states (the loads see t)

@@ -153,13 +153,13 @@ class Ensemble:
         self.dt, self.n_steps = float(stepper.dt), int(n_steps)
         self.widths, self.min_fill = tuple(sorted({int(w) for w in widths if w > 0}, reverse=True)), float(min_fill)
         self.P_theta, self.P_w, self.horizon = np.ascontiguousarray(P_theta), np.ascontiguousarray(P_w), float(horizon)
+        rows_theta, Pt_theta, rows_w, Pt_w, acc = loop.watch_table(self.P_theta, self.P_w)
         self._shared = (kind, params, np.stack([ws[0] for ws in workspaces]), np.stack([ws[1] for ws in workspaces]),
                         stages, stage_dt, model.mass_band, model.stiffness_band, model.external_force(0.0),
                         model.space.constrained.astype(np.int64), model.slots, float(model.force_scale),
                         float(st.tol_residual), float(st.tol_increment), int(st.max_iterations),
-                        bool(first.discrete_gradient), self.dt, self.n_steps, np.ascontiguousarray(self.P_theta.T),
-                        np.ascontiguousarray(self.P_w.T), self.horizon, np.zeros(max(P_theta.shape[0], P_w.shape[0])),
-                        np.zeros(0), int(sample_every), int(output_every), np.zeros(0, np.int64))
+                        bool(first.discrete_gradient), self.dt, self.n_steps, Pt_theta, Pt_w, self.horizon, acc,
+                        np.zeros(0), int(sample_every), int(output_every), np.zeros(0, np.int64), rows_theta, rows_w)
         # a member completes a step in two passes at the least: calls of at most twice the
         # smallest distance of two sampled steps (their gcd) keep at most one sample per member
         self._max_ticks = 2 * math.gcd(max(int(sample_every), 0), max(int(output_every), 0))

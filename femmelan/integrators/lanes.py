@@ -23,44 +23,13 @@ from ..linalg import SINGULAR, _band_solve, dot
 from . import batched, loop
 from .newton import CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble
 
-__all__ = ["run_lanes", "watch_t", "RUNNING", "DONE", "STOPPED", "FAILED", "ROWS"]
+__all__ = ["run_lanes", "RUNNING", "DONE", "STOPPED", "FAILED", "ROWS"]
 
 #: member status: waiting or in a lane, all steps done, stopped by the criterion, Newton failed
 RUNNING, DONE, STOPPED, FAILED = 0, 1, 2, 3
 #: a lane's work rows: stage start and end state, predictor, right-hand side, residual, midpoint, scratch
 _U0, _V0, _A0, _U1, _V1, _A1, _UP, _RHS, _RES, _MID, _SCR = range(11)
 ROWS = 11
-
-
-@nb.njit(cache=True)
-def watch_t(U, t, Pt_theta, Pt_w, max_theta, max_w, onset, level, horizon, acc):
-    """:func:`femmelan.integrators.loop.watch` with the projections transposed, ``(n, K)``:
-    the K sums ``Σⱼ P[k, j] U[j]`` run side by side (each in the order of ``watch``, so
-    the same bits) instead of one after the other.  ``acc`` is scratch of max(K) numbers."""
-    unstable = False
-    for pass_ in range(2):
-        Pt = Pt_theta if pass_ == 0 else Pt_w
-        K = Pt.shape[1]
-        for k in range(K):
-            acc[k] = 0.0
-        for j in range(U.size):
-            u = U[j]
-            for k in range(K):
-                acc[k] += Pt[j, k] * u
-        for k in range(K):
-            a = abs(acc[k])
-            if pass_ == 1:
-                if a > max_w[k]:
-                    max_w[k] = a
-                continue
-            if a > max_theta[k]:
-                max_theta[k] = a
-            if k < onset.size:
-                if math.isnan(onset[k]) and t <= horizon * (1 + 1e-12) and a >= level:
-                    onset[k] = t
-                if not math.isnan(onset[k]):
-                    unstable = True
-    return unstable
 
 
 @nb.njit(cache=True)
@@ -123,7 +92,7 @@ def _finish_step(ln, mb, sh, lw):
     step starts."""
     U, V, A, step, iters, max_theta, max_w, onset, level, stop = \
         mb[0], mb[1], mb[2], mb[3], mb[5], mb[6], mb[7], mb[8], mb[9], mb[10]
-    dt, n_steps, P_theta, P_w, horizon = sh[16], sh[17], sh[18], sh[19], sh[20]
+    dt, n_steps, Pt_theta, Pt_w, horizon = sh[16], sh[17], sh[18], sh[19], sh[20]  # a watch_table, with sh[26], sh[27]
     m, its, w = lw[0][ln], lw[3][ln], lw[5][ln]
     U1, V1, A1 = w[_U1], w[_V1], w[_A1]
     for i in range(U1.size):
@@ -137,8 +106,8 @@ def _finish_step(ln, mb, sh, lw):
     iters[m, 0] += its
     iters[m, 1] = max(iters[m, 1], its)
     iters[m, 2] = its
-    unstable = watch_t(U[m], step[m] * dt, P_theta, P_w, max_theta[m], max_w[m], onset[m], level[m], horizon,
-                       sh[21])
+    unstable = loop.watch_rows(U[m], step[m] * dt, sh[26], Pt_theta, sh[27], Pt_w, sh[21], max_theta[m], max_w[m],
+                               onset[m], level[m], horizon)
     every, rows = sh[23], sh[24]
     if (every > 0 and step[m] % every == 0) or (rows > 0 and step[m] % rows == 0):
         mb[13][m, :] = U1  # a state the caller's monitors sample (one per call at most: see Ensemble.run)

@@ -2,7 +2,8 @@
 
 :func:`advance` runs up to ``n`` steps of a prepared stepper on the state arrays ``U, V, A``
 (in place), with the per-step watch of the stability criterion (:func:`watch`: running
-maxima of ``|θ̄_k|``, ``|w̄_k|`` and the onset times) inside the loop, so that Python is
+maxima of ``|θ̄_k|``, ``|w̄_k|`` and the onset times; :func:`watch_rows` on the projections'
+nonzero columns, :func:`watch_table`) inside the loop, so that Python is
 entered once per output row, not once per step.  It stops early, with the state of the
 last completed step, when a step fails (Newton's status, or a non-finite state: the
 caller then redoes that step with its failure recovery) or when the criterion fires and
@@ -34,7 +35,8 @@ from .base import NewtonError, State
 from .forcing import DISCRETE_GRADIENT, GENERALIZED_ALPHA, NEWMARK
 from .newton import CONVERGED, STATUS_TEXT, NewtonStepper, settle_algebraic, solve_in
 
-__all__ = ["NEWMARK", "GENERALIZED_ALPHA", "DISCRETE_GRADIENT", "advance", "watch", "chunk_data", "NON_FINITE_STATE",
+__all__ = ["NEWMARK", "GENERALIZED_ALPHA", "DISCRETE_GRADIENT", "advance", "watch", "watch_rows", "watch_table",
+           "chunk_data", "NON_FINITE_STATE",
            "STOPPED_UNSTABLE", "StagedStepper", "stage_params", "pack_params", "validity_sampling", "NO_SAMPLING",
            "sample_validity"]
 
@@ -68,6 +70,53 @@ def watch(U, t, P_theta, P_w, max_theta, max_w, onset, level, horizon):
             unstable = unstable or not math.isnan(onset[k])
     for k in range(P_w.shape[0]):
         max_w[k] = max(max_w[k], abs(_project(P_w, k, U)))
+    return unstable
+
+
+def watch_table(P_theta, P_w) -> tuple:
+    """The criterion's projections ``P_θ``, ``P_w`` (K × n) in the layout of :func:`watch_rows`:
+    for each, the DOFs ``j`` whose column is not zero (int64) and those columns transposed,
+    (m, K) contiguous; then a scratch of max K numbers.  A field's projection reads only that
+    field's DOFs, so about half of each matrix is left out; the columns left out are exactly
+    zero, so the sums are :func:`watch`'s bit for bit (for finite states)."""
+    table = []
+    for P in (P_theta, P_w):
+        P = np.asarray(P, dtype=float)
+        rows = np.flatnonzero(np.any(P != 0.0, axis=0)).astype(np.int64)
+        table += [rows, np.ascontiguousarray(P[:, rows].T)]
+    return (*table, np.zeros(max(P_theta.shape[0], P_w.shape[0], 1)))
+
+
+@nb.njit(cache=True)
+def watch_rows(U, t, rows_theta, Pt_theta, rows_w, Pt_w, acc, max_theta, max_w, onset, level, horizon):
+    """:func:`watch` on a :func:`watch_table`: the K sums ``Σⱼ P[k, j] U[j]`` over the
+    nonzero columns ``j`` only, side by side (each in the order of :func:`watch`, so the same
+    bits for a finite ``U``: every term left out is ±0) instead of one after the other and
+    over every DOF.  ``acc`` is scratch of max K numbers.  Returns True once any onset is set."""
+    unstable = False
+    for pass_ in range(2):
+        rows = rows_theta if pass_ == 0 else rows_w
+        Pt = Pt_theta if pass_ == 0 else Pt_w
+        K = Pt.shape[1]
+        for k in range(K):
+            acc[k] = 0.0
+        for r in range(rows.size):
+            u = U[rows[r]]
+            for k in range(K):
+                acc[k] += Pt[r, k] * u
+        for k in range(K):
+            a = abs(acc[k])
+            if pass_ == 1:
+                if a > max_w[k]:
+                    max_w[k] = a
+                continue
+            if a > max_theta[k]:
+                max_theta[k] = a
+            if k < onset.size:
+                if math.isnan(onset[k]) and t <= horizon * (1 + 1e-12) and a >= level:
+                    onset[k] = t
+                if not math.isnan(onset[k]):
+                    unstable = True
     return unstable
 
 
@@ -193,11 +242,11 @@ def sample_validity(U, t, vd):
 
 @nb.njit(cache=True, nogil=True)  # nogil: the writer's thread writes while the loop runs
 def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, fc, mass, stiffness, constrained,
-            P_theta, P_w, max_theta, max_w, onset, level, horizon, stop_when_unstable, scratch, out, vd):
+            wt, max_theta, max_w, onset, level, horizon, stop_when_unstable, scratch, out, vd):
     """Up to ``n`` steps of size ``dt`` [s] from step ``step0`` (``t = step · dt``), in place on
     ``U, V, A``.  Stage ``s`` of a step uses ``workspaces[stages[s]]`` and ``params[stages[s]]``
     with the sub-step ``stage_dt[s]``; ``fc`` is the model's :func:`~femmelan.integrators.forcing.forcing_data`,
-    whose flow ``(D, W)`` [J] the steps done add to.  ``out`` receives (steps done, status,
+    whose flow ``(D, W)`` [J] the steps done add to; ``wt`` the criterion's :func:`watch_table`.  ``out`` receives (steps done, status,
     Newton iterations of the steps done, the largest per step, iterations of the last step
     tried).  ``scratch`` is (8, n_dofs): the stage's start and end states (U, V, A each), a
     predictor and a right-hand side.  ``vd`` (:data:`NO_SAMPLING`'s layout): every step whose
@@ -247,7 +296,8 @@ def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, f
         A[:] = A1
         total += its_step
         largest = max(largest, its_step)
-        unstable = watch(U, (step0 + k + 1) * dt, P_theta, P_w, max_theta, max_w, onset, level, horizon)
+        unstable = watch_rows(U, (step0 + k + 1) * dt, wt[0], wt[1], wt[2], wt[3], wt[4], max_theta, max_w, onset,
+                              level, horizon)
         if vd[15] > 0 and (step0 + k + 1) % vd[15] == 0:
             sample_validity(U, (step0 + k + 1) * dt, vd)
         if unstable and stop_when_unstable:

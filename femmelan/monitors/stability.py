@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from ..criterion import Criterion, fastest_mode, verdict_from_history
-from ..integrators.loop import watch
+from ..integrators.loop import watch, watch_table
 from .base import Observer
 
 __all__ = ["Criterion", "StabilityMonitor", "verdict_from_history"]
@@ -24,6 +24,7 @@ class StabilityMonitor(Observer):
         proj = run.projector
         self.P_theta = np.ascontiguousarray(proj.P_theta)
         self.P_w = np.ascontiguousarray(proj.P_w)
+        self.table = watch_table(self.P_theta, self.P_w)  # for the compiled loop's watch_rows
         self.max_theta = np.zeros(self.P_theta.shape[0])
         self.max_w = np.zeros(self.P_w.shape[0])
         self.onset = np.full(min(self.criterion.modes, self.P_theta.shape[0]), math.nan)

@@ -210,7 +210,7 @@ class FERun(Run):
         if not hasattr(self, "_loop"):
             m = self.monitor
             self._loop = (*loop.chunk_data(stepper), self.model.mass_band, self.model.stiffness_band,
-                          self.space.constrained.astype(np.int64), m.P_theta, m.P_w,
+                          self.space.constrained.astype(np.int64), m.table,
                           m.max_theta, m.max_w, m.onset, float(self.criterion.level), float(self.criterion.horizon),
                           bool(self.case.stability.stop_when_unstable),
                           np.zeros((8, self.space.n_dofs)), np.zeros(5, dtype=np.int64))
