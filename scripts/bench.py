@@ -1,6 +1,7 @@
 """Benchmark of the FE core: cost per Newton iteration against N, whole runs, output cost.
 
     python scripts/bench.py [--repeats 5] [--quick] [--processes] [--steps-only] [--hangers] [--runs] [--kernels] [--writer]
+                               [--step-parts]
 
 ``--runs``: the tables of the README's speed paragraph in one run: whole ``femmelan run``
 processes with the default output against none and against a bare compiled loop of the
@@ -28,6 +29,11 @@ background thread, with the same blocks written in the run's own thread, and wit
 the band factorization unrolled for the model's half-bandwidth against the generic loop
 (same bits) and LAPACK's ``dpbtrf`` (scipy, its call included), the substitutions, the
 nonlinear assembly and its hanger part, and the whole iteration.
+
+``--step-parts``: one step of the compiled time loop (``loop.advance``) at N = 64 and 512
+broken down, each piece timed in a compiled loop: the step with and without the validity
+monitor's sampling, its stage, Newton, one plain iteration, the criterion's watch (and the
+plain watch over every DOF that it replaced), one validity check.
 """
 
 from __future__ import annotations
@@ -423,6 +429,20 @@ def _repeat_iteration(U, ws, rhs, m):
                              ws[26], ws[27], ws[28])
 
 
+def interleaved_medians(pieces: dict, repeats: int, inner: int) -> dict:
+    """µs per call of each ``pieces[name]()`` (a call that runs ``inner`` calls in one compiled
+    loop): after one call each (compilation), the median of ``repeats`` samples taken in turn."""
+    for fn in pieces.values():
+        fn()
+    samples = {name: [] for name in pieces}
+    for _ in range(repeats):
+        for name, fn in pieces.items():
+            t0 = time.perf_counter()
+            fn()
+            samples[name].append((time.perf_counter() - t0) / inner * 1e6)
+    return {name: statistics.median(v) for name, v in samples.items()}
+
+
 def kernel_costs(repeats: int, elements=(128, 512), inner: int = 20) -> None:
     """The table of ``--kernels`` (µs per call: the median of ``repeats`` interleaved samples,
     each the mean of ``inner`` calls in one compiled loop)."""
@@ -463,15 +483,7 @@ def kernel_costs(repeats: int, elements=(128, 512), inner: int = 20) -> None:
                 "  its hanger part": lambda: _repeat_hangers(U, hgeo, hell, res, band, inner),
                 "whole iteration": lambda: _repeat_iteration(U, ws, rhs, inner),
             }
-            for fn in pieces.values():
-                fn()  # compile
-            samples = {name: [] for name in pieces}
-            for _ in range(repeats):
-                for name, fn in pieces.items():
-                    t0 = time.perf_counter()
-                    fn()
-                    samples[name].append((time.perf_counter() - t0) / inner * 1e6)
-            med = {name: statistics.median(v) for name, v in samples.items()}
+            med = interleaved_medians(pieces, repeats, inner)
             print(f"N = {n_el}, {hangers} (n = {model.space.n_dofs}, kd = {kd}): " + ", ".join(
                 f"{name} {t:.1f}" for name, t in med.items()))
             print(f"    unrolled factor against the generic loop {med['factor (generic loop)'] / med['factor (unrolled)']:.2f}x, "
@@ -590,16 +602,8 @@ def step_parts(repeats: int, runs=((64, 0.01), (512, 0.01)), inner: int = 40) ->
                                                               max_w.copy(), onset.copy(), level, horizon),
             "validity check": lambda: _repeat_validity(inner, U0, state.t, vd),
         }
-        for fn in pieces.values():
-            fn()  # compile
+        med = interleaved_medians(pieces, repeats, inner)
         its = _repeat_stage(1, kind, p, ws, state.t, h, U0, V0, A0, scratch, mass, stiffness, constrained, fc)
-        samples = {name: [] for name in pieces}
-        for _ in range(repeats):
-            for name, fn in pieces.items():
-                t0 = time.perf_counter()
-                fn()
-                samples[name].append((time.perf_counter() - t0) / inner * 1e6)
-        med = {name: statistics.median(v) for name, v in samples.items()}
         step, stage, newton = med["loop step, no sampling"], med["stage"], med["Newton (newton_solve)"]
         print(f"N = {n_el}, dt = {dt} ({its} Newton iterations in the timed stage; a check every {every} steps): "
               + ", ".join(f"{name} {t:.1f}" for name, t in med.items()))

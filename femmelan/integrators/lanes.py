@@ -22,6 +22,7 @@ import numba as nb
 from ..linalg import SINGULAR, _band_solve, dot
 from . import batched, loop
 from .newton import CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble
+from .watch import watch_rows
 
 __all__ = ["run_lanes", "RUNNING", "DONE", "STOPPED", "FAILED", "ROWS"]
 
@@ -106,8 +107,8 @@ def _finish_step(ln, mb, sh, lw):
     iters[m, 0] += its
     iters[m, 1] = max(iters[m, 1], its)
     iters[m, 2] = its
-    unstable = loop.watch_rows(U[m], step[m] * dt, sh[26], Pt_theta, sh[27], Pt_w, sh[21], max_theta[m], max_w[m],
-                               onset[m], level[m], horizon)
+    unstable = watch_rows(U[m], step[m] * dt, sh[26], Pt_theta, sh[27], Pt_w, sh[21], max_theta[m], max_w[m], onset[m],
+                          level[m], horizon)
     every, rows = sh[23], sh[24]
     if (every > 0 and step[m] % every == 0) or (rows > 0 and step[m] % rows == 0):
         mb[13][m, :] = U1  # a state the caller's monitors sample (one per call at most: see Ensemble.run)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from ..criterion import Criterion, fastest_mode, verdict_from_history
-from ..integrators.loop import watch, watch_table
+from ..integrators.watch import watch, watch_table
 from .base import Observer
 
 __all__ = ["Criterion", "StabilityMonitor", "verdict_from_history"]
