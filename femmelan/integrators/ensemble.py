@@ -43,6 +43,7 @@ from ..model import assembly
 from . import batched, loop
 from .lanes import DONE, FAILED, ROWS, RUNNING, STOPPED, run_lanes
 from .newton import _assemble
+from .watch import watch_table
 
 __all__ = ["Ensemble", "Members", "WIDTHS", "MIN_FILL", "RUNNING", "DONE", "STOPPED", "FAILED", "run_lanes"]
 
@@ -153,7 +154,7 @@ class Ensemble:
         self.dt, self.n_steps = float(stepper.dt), int(n_steps)
         self.widths, self.min_fill = tuple(sorted({int(w) for w in widths if w > 0}, reverse=True)), float(min_fill)
         self.P_theta, self.P_w, self.horizon = np.ascontiguousarray(P_theta), np.ascontiguousarray(P_w), float(horizon)
-        rows_theta, Pt_theta, rows_w, Pt_w, acc = loop.watch_table(self.P_theta, self.P_w)
+        rows_theta, Pt_theta, rows_w, Pt_w, acc = watch_table(self.P_theta, self.P_w)
         self._shared = (kind, params, np.stack([ws[0] for ws in workspaces]), np.stack([ws[1] for ws in workspaces]),
                         stages, stage_dt, model.mass_band, model.stiffness_band, model.external_force(0.0),
                         model.space.constrained.astype(np.int64), model.slots, float(model.force_scale),

@@ -93,7 +93,7 @@ def _finish_step(ln, mb, sh, lw):
     step starts."""
     U, V, A, step, iters, max_theta, max_w, onset, level, stop = \
         mb[0], mb[1], mb[2], mb[3], mb[5], mb[6], mb[7], mb[8], mb[9], mb[10]
-    dt, n_steps, Pt_theta, Pt_w, horizon = sh[16], sh[17], sh[18], sh[19], sh[20]  # a watch_table, with sh[26], sh[27]
+    dt, n_steps, Pt_theta, Pt_w, horizon = sh[16], sh[17], sh[18], sh[19], sh[20]  # watch_table, rows in sh[26:28]
     m, its, w = lw[0][ln], lw[3][ln], lw[5][ln]
     U1, V1, A1 = w[_U1], w[_V1], w[_A1]
     for i in range(U1.size):

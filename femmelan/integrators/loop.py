@@ -172,7 +172,8 @@ def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, f
     """Up to ``n`` steps of size ``dt`` [s] from step ``step0`` (``t = step · dt``), in place on
     ``U, V, A``.  Stage ``s`` of a step uses ``workspaces[stages[s]]`` and ``params[stages[s]]``
     with the sub-step ``stage_dt[s]``; ``fc`` is the model's :func:`~femmelan.integrators.forcing.forcing_data`,
-    whose flow ``(D, W)`` [J] the steps done add to; ``wt`` the criterion's :func:`watch_table`.  ``out`` receives (steps done, status,
+    whose flow ``(D, W)`` [J] the steps done add to; ``wt`` is the criterion's
+    :func:`~femmelan.integrators.watch.watch_table`.  ``out`` receives (steps done, status,
     Newton iterations of the steps done, the largest per step, iterations of the last step
     tried).  ``scratch`` is (8, n_dofs): the stage's start and end states (U, V, A each), a
     predictor and a right-hand side.  ``vd`` (:data:`NO_SAMPLING`'s layout): every step whose
