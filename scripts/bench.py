@@ -629,30 +629,17 @@ def main():
                         help="only the writer's background thread against blocks written in the run's thread")
     parser.add_argument("--step-parts", action="store_true", help="only one step of the compiled loop, broken down")
     args = parser.parse_args()
-    if args.step_parts:
-        step_parts(max(args.repeats, 15))
-        return
-    if args.writer:
-        writer_cost(args.repeats)
-        return
-    if args.kernels:
-        kernel_costs(max(args.repeats, 15))
-        return
-    if args.hangers:
-        hanger_costs(args.repeats)
-        return
-    if args.runs:
-        output_cost(args.repeats)
-        in_run_iteration_costs(args.repeats)
-        batch_throughput(args.repeats)
-        modal_run(args.repeats)
-        return
-    if args.processes:
-        output_cost(args.repeats)
-        return
-    if args.steps_only:
-        step_cost_table(args.repeats)
-        return
+    r = args.repeats
+    only = {"step_parts": [lambda: step_parts(max(r, 15))], "writer": [lambda: writer_cost(r)],
+            "kernels": [lambda: kernel_costs(max(r, 15))], "hangers": [lambda: hanger_costs(r)],
+            "runs": [lambda: output_cost(r), lambda: in_run_iteration_costs(r), lambda: batch_throughput(r),
+                     lambda: modal_run(r)],
+            "processes": [lambda: output_cost(r)], "steps_only": [lambda: step_cost_table(r)]}
+    for flag, tables in only.items():  # a table-selecting flag: those tables alone
+        if getattr(args, flag):
+            for table in tables:
+                table()
+            return
     sizes = [16, 64, 256, 1024] if args.quick else [16, 32, 64, 128, 256, 512, 1024, 2048, 4096]
     print("cost of one Newton iteration (median of %d repeats)" % args.repeats)
     print(f"{'N':>6s} {'iteration':>11s} {'per element':>12s} {'solve':>9s} {'scipy solve':>12s} {'ratio':>6s}")
