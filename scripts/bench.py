@@ -58,6 +58,7 @@ from femmelan.initial import ModalInitialData
 from femmelan.integrators import Newmark, initial_state
 from femmelan.integrators import forcing, loop
 from femmelan.integrators.newton import _assemble, apply_constraints, solve_in
+from femmelan.integrators.watch import watch_rows
 from femmelan.banded import band_cholesky, band_cholesky_solve
 from femmelan.linalg import LinearWorkspace, factor_solve_lowrank
 from femmelan.model import hanger_kernels
@@ -504,7 +505,7 @@ class _LastState(Observer):
 def _repeat_advance(m, step0, dt, U, V, A, data, vd):
     """``m`` steps of the run's compiled loop from ``(U, V, A)`` (in place)."""
     (kind, params, workspaces, stages, stage_dt, fc, mass, stiffness, constrained, wt, max_theta, max_w,
-     onset, level, horizon, stop, scratch, out) = data
+     onset, level, horizon, _, scratch, out) = data
     loop.advance(m, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, fc, mass, stiffness,
                  constrained, wt, max_theta, max_w, onset, level, horizon, False, scratch, out, vd)
     vd[14][0] = 0
@@ -531,15 +532,27 @@ def _repeat_newton(m, U0, U_guess, U, rhs, ws):
 
 
 @nb.njit
-def _repeat_watch(m, U, t, P_theta, P_w, max_theta, max_w, onset, level, horizon):
+def _plain_maxima(P, U, maxima):
+    for k in range(P.shape[0]):
+        acc = 0.0
+        for j in range(U.size):
+            acc += P[k, j] * U[j]
+        maxima[k] = max(maxima[k], abs(acc))
+
+
+@nb.njit
+def _repeat_plain_watch(m, U, P_theta, P_w, max_theta, max_w):
+    """The baseline of ``watch_rows``, the watch it replaced: each mode's sum over every DOF,
+    one mode after the other (the onset tests left out)."""
     for _ in range(m):
-        loop.watch(U, t, P_theta, P_w, max_theta, max_w, onset, level, horizon)
+        _plain_maxima(P_theta, U, max_theta)
+        _plain_maxima(P_w, U, max_w)
 
 
 @nb.njit
 def _repeat_watch_rows(m, U, t, wt, max_theta, max_w, onset, level, horizon):
     for _ in range(m):
-        loop.watch_rows(U, t, wt[0], wt[1], wt[2], wt[3], wt[4], max_theta, max_w, onset, level, horizon)
+        watch_rows(U, t, wt[0], wt[1], wt[2], wt[3], wt[4], max_theta, max_w, onset, level, horizon)
 
 
 @nb.njit
@@ -557,8 +570,8 @@ def step_parts(repeats: int, runs=((64, 0.01), (512, 0.01)), inner: int = 40) ->
     Newton counts): the loop's step with and without the validity monitor's sampling, its
     stage (predictor, Newton, corrector, energy flow), Newton alone from the stage's first
     guess, one plain Newton iteration (assembly with tangent + solve), the criterion's watch
-    (:func:`~femmelan.integrators.loop.watch_rows`, and the plain :func:`~femmelan.integrators.loop.watch`
-    over every DOF it replaces in the loop) and one validity check (made every ``every``-th step)."""
+    (:func:`~femmelan.integrators.watch.watch_rows`, and the plain sums over every DOF that it
+    replaced) and one validity check (made every ``every``-th step)."""
     from femmelan.runners import FERun
     from femmelan.monitors import EnergyMonitor
 
@@ -580,7 +593,6 @@ def step_parts(repeats: int, runs=((64, 0.01), (512, 0.01)), inner: int = 40) ->
         load = forcing.external_at(fc, loop._stage_time(kind, p, state.t, h))
         loop.predict(kind, p, h, U0, V0, A0, U_guess, V_tmp, U_pred, rhs, mass, stiffness, load, constrained)
         U_work = np.empty_like(U0)
-        plain = _repeat_iteration
         U_it, rhs_it = U0.copy(), np.zeros_like(U0)
         no_vd = loop.NO_SAMPLING
         U_m, V_m, A_m = (np.empty_like(U0) for _ in range(3))
@@ -595,11 +607,11 @@ def step_parts(repeats: int, runs=((64, 0.01), (512, 0.01)), inner: int = 40) ->
             "stage": lambda: _repeat_stage(inner, kind, p, ws, state.t, h, U0, V0, A0, scratch, mass, stiffness,
                                            constrained, fc),
             "Newton (newton_solve)": lambda: _repeat_newton(inner, U0, U_guess, U_work, rhs, ws),
-            "one plain iteration": lambda: plain(U_it, ws, rhs_it, inner),
+            "one plain iteration": lambda: _repeat_iteration(U_it, ws, rhs_it, inner),
             "watch": lambda: _repeat_watch_rows(inner, U0, state.t, wt, max_theta.copy(), max_w.copy(),
                                                 onset.copy(), level, horizon),
-            "  plain watch (all DOFs)": lambda: _repeat_watch(inner, U0, state.t, P_theta, P_w, max_theta.copy(),
-                                                              max_w.copy(), onset.copy(), level, horizon),
+            "  plain watch (all DOFs)": lambda: _repeat_plain_watch(inner, U0, P_theta, P_w, max_theta.copy(),
+                                                                    max_w.copy()),
             "validity check": lambda: _repeat_validity(inner, U0, state.t, vd),
         }
         med = interleaved_medians(pieces, repeats, inner)

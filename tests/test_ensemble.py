@@ -16,6 +16,7 @@ from femmelan.case import load_case
 from femmelan.integrators import batched, lanes, loop
 from femmelan.integrators.ensemble import DONE, FAILED, RUNNING, STOPPED, Ensemble, Members
 from femmelan.integrators.newton import _assemble
+from femmelan.integrators.watch import watch_rows, watch_table
 from femmelan.linalg import LinearWorkspace, factor_solve_lowrank
 from femmelan.monitors import Observer
 from femmelan.runners import FERun
@@ -101,15 +102,37 @@ def test_batched_kernels_equal_the_scalar_ones():
             mine -= z[r, m] * R[:, r + 1, m]
         assert np.array_equal(mine, x), m
 
+
+def test_watch_is_the_plain_sum_over_every_dof():
+    """The compiled watch (nonzero columns only, modes side by side) gives, on large random
+    states, the sums Σⱼ P[k, j] U[j] over every DOF in increasing j bit for bit (here in
+    Python floats), their running maxima and the onsets of |θ̄_k| ≥ level within the horizon."""
+    run = FERun(small_case())
     P_theta, P_w = run.projector.P_theta, run.projector.P_w
-    for level in (1e-9, 1e9):
-        a = [np.zeros(P_theta.shape[0]), np.zeros(P_w.shape[0]), np.full(4, np.nan)]
-        b = [x.copy() for x in a]
-        fired_a = loop.watch(U[1], 0.5, P_theta, P_w, *a, level, 1.0)
-        table = loop.watch_table(P_theta, P_w)
-        fired_b = loop.watch_rows(U[1], 0.5, *table, *b, level, 1.0)
-        assert fired_a == fired_b and all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b))
-    assert table[0].size < n and table[2].size < n  # the columns of the other field are left out
+    table = watch_table(P_theta, P_w)
+    n = run.space.n_dofs
+    assert table[0].size < n and table[2].size < n  # the other field's columns are left out
+    rng = np.random.default_rng(5)
+
+    def plain(P, U):
+        sums = []
+        for k in range(P.shape[0]):
+            acc = 0.0
+            for j in range(U.size):
+                acc += float(P[k, j]) * float(U[j])
+            sums.append(abs(acc))
+        return np.array(sums)
+
+    for level, t in ((1e-9, 0.5), (1e9, 0.5), (1e-9, 2.0)):  # all fire; none fire; after the horizon (1 s)
+        max_theta, max_w, onset = np.zeros(P_theta.shape[0]), np.zeros(P_w.shape[0]), np.full(4, np.nan)
+        want_theta, want_w = np.zeros_like(max_theta), np.zeros_like(max_w)
+        for _ in range(3):
+            U = random_state(run.space, rng)
+            fired = watch_rows(U, t, *table, max_theta, max_w, onset, level, 1.0)
+            want_theta, want_w = np.maximum(want_theta, plain(P_theta, U)), np.maximum(want_w, plain(P_w, U))
+            assert np.array_equal(max_theta, want_theta) and np.array_equal(max_w, want_w)
+            expect = t if (t <= 1.0 and level < 1.0) else np.nan
+            assert np.array_equal(onset, np.full(4, expect), equal_nan=True) and fired == (expect == expect)
 
 
 #: damping and a moving, eccentric, pulsating load: every forcing part of the compiled stage

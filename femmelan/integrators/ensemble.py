@@ -17,7 +17,7 @@ Per pass every busy lane assembles its Newton system, all lanes at once
 scalar kernels, and the systems are solved together (lane index innermost, so that the
 compiler vectorizes over the lanes).  Every lane does exactly the operations of the
 single run's compiled Newton (:func:`~femmelan.integrators.newton.newton_solve`,
-:func:`femmelan.linalg.factor_solve_lowrank`, :func:`~femmelan.integrators.loop.watch`)
+:func:`femmelan.linalg.factor_solve_lowrank`, :func:`~femmelan.integrators.watch.watch_rows`)
 in the same order, without fastmath or fused multiply-adds, and libm's ``cos``/``sin``
 per lane: each member's states, Newton iterations and watch are **bit-identical** to its
 single run (tests/test_ensemble.py).
@@ -43,7 +43,7 @@ from ..model import assembly
 from . import batched, loop
 from .lanes import DONE, FAILED, ROWS, RUNNING, STOPPED, run_lanes
 from .newton import _assemble
-from .watch import watch_table
+from .watch import watch_rows, watch_table
 
 __all__ = ["Ensemble", "Members", "WIDTHS", "MIN_FILL", "RUNNING", "DONE", "STOPPED", "FAILED", "run_lanes"]
 
@@ -105,9 +105,10 @@ class Members:
     def watch_initial(self, P_theta, P_w, horizon: float) -> None:
         """The criterion's watch of the initial states at their time (``step · dt`` = 0), as
         a single run's first row; a member that fires there with ``stop`` set is STOPPED."""
+        table = watch_table(P_theta, P_w)
         for m in range(self.status.size):
-            if loop.watch(self.U[m], 0.0, P_theta, P_w, self.max_theta[m], self.max_w[m], self.onset[m],
-                          self.level[m], horizon) and self.stop[m]:
+            if watch_rows(self.U[m], 0.0, *table, self.max_theta[m], self.max_w[m], self.onset[m], self.level[m],
+                          horizon) and self.stop[m]:
                 self.status[m] = STOPPED
 
 

@@ -33,10 +33,9 @@ from . import forcing
 from .base import NewtonError, State
 from .forcing import DISCRETE_GRADIENT, GENERALIZED_ALPHA, NEWMARK
 from .newton import CONVERGED, STATUS_TEXT, NewtonStepper, settle_algebraic, solve_in
-from .watch import watch, watch_rows, watch_table
+from .watch import watch_rows
 
-__all__ = ["NEWMARK", "GENERALIZED_ALPHA", "DISCRETE_GRADIENT", "advance", "watch", "watch_rows", "watch_table",
-           "chunk_data", "NON_FINITE_STATE",
+__all__ = ["NEWMARK", "GENERALIZED_ALPHA", "DISCRETE_GRADIENT", "advance", "chunk_data", "NON_FINITE_STATE",
            "STOPPED_UNSTABLE", "StagedStepper", "stage_params", "pack_params", "validity_sampling", "NO_SAMPLING",
            "sample_validity"]
 

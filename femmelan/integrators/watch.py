@@ -1,10 +1,9 @@
 """The stability criterion's per-step watch (MODEL.md §5), compiled: ``θ̄ = P_θ U``,
 ``w̄ = P_w U``, the running maxima of their moduli and the onset times.
 
-:func:`watch` is the plain form over every DOF; :func:`watch_rows` the same sums, bit for
-bit, on a :func:`watch_table` (the projections' nonzero columns, transposed): the form
-the compiled time loop (:func:`~femmelan.integrators.loop.advance`) and the ensembles'
-lanes (:mod:`~femmelan.integrators.lanes`) call at every step.
+:func:`watch_rows` on a :func:`watch_table` (the projections' nonzero columns, transposed):
+the one watch of the compiled time loop (:func:`~femmelan.integrators.loop.advance`), the
+ensembles' lanes (:mod:`~femmelan.integrators.lanes`) and the stability monitor's Python path.
 """
 
 from __future__ import annotations
@@ -14,34 +13,7 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["watch", "watch_rows", "watch_table"]
-
-
-@nb.njit(cache=True, inline="always")
-def _project(P, k, U):
-    """``(P U)_k``, a plain loop (the same sum in the compiled loop and in the monitor)."""
-    acc = 0.0
-    for j in range(U.size):
-        acc += P[k, j] * U[j]
-    return acc
-
-
-@nb.njit(cache=True)
-def watch(U, t, P_theta, P_w, max_theta, max_w, onset, level, horizon):
-    """The criterion's per-step watch (MODEL.md §5): ``θ̄ = P_θ U``, ``w̄ = P_w U``, running
-    maxima of their moduli, and the first time ``t`` [s] ≤ horizon at which ``|θ̄_k| ≥ level``
-    (k < len(onset)).  Returns True once any onset is set."""
-    unstable = False
-    for k in range(P_theta.shape[0]):
-        a = abs(_project(P_theta, k, U))
-        max_theta[k] = max(max_theta[k], a)
-        if k < onset.size:
-            if math.isnan(onset[k]) and t <= horizon * (1 + 1e-12) and a >= level:
-                onset[k] = t
-            unstable = unstable or not math.isnan(onset[k])
-    for k in range(P_w.shape[0]):
-        max_w[k] = max(max_w[k], abs(_project(P_w, k, U)))
-    return unstable
+__all__ = ["watch_rows", "watch_table"]
 
 
 def watch_table(P_theta, P_w) -> tuple:
@@ -49,7 +21,7 @@ def watch_table(P_theta, P_w) -> tuple:
     for each, the DOFs ``j`` whose column is not zero (int64) and those columns transposed,
     (m, K) contiguous; then a scratch of max K numbers.  A field's projection reads only that
     field's DOFs, so about half of each matrix is left out; the columns left out are exactly
-    zero, so the sums are :func:`watch`'s bit for bit (for finite states)."""
+    zero, so the sums are those over every DOF, bit for bit (for finite states)."""
     table = []
     for P in (P_theta, P_w):
         P = np.asarray(P, dtype=float)
@@ -60,10 +32,12 @@ def watch_table(P_theta, P_w) -> tuple:
 
 @nb.njit(cache=True)
 def watch_rows(U, t, rows_theta, Pt_theta, rows_w, Pt_w, acc, max_theta, max_w, onset, level, horizon):
-    """:func:`watch` on a :func:`watch_table`: the K sums ``Σⱼ P[k, j] U[j]`` over the
-    nonzero columns ``j`` only, side by side (each in the order of :func:`watch`, so the same
-    bits for a finite ``U``: every term left out is ±0) instead of one after the other and
-    over every DOF.  ``acc`` is scratch of max K numbers.  Returns True once any onset is set."""
+    """The criterion's per-step watch (MODEL.md §5) on a :func:`watch_table`: ``θ̄ = P_θ U``,
+    ``w̄ = P_w U``, running maxima of their moduli, and the first time ``t`` [s] ≤ horizon at
+    which ``|θ̄_k| ≥ level`` (k < len(onset)).  The K sums ``Σⱼ P[k, j] U[j]`` run side by side
+    over the nonzero columns ``j`` only, each in increasing ``j`` (for a finite ``U`` the plain
+    sum over every DOF, bit for bit: every term left out is ±0).  ``acc`` is scratch of max K
+    numbers.  Returns True once any onset is set."""
     unstable = False
     for pass_ in range(2):
         rows = rows_theta if pass_ == 0 else rows_w

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from ..criterion import Criterion, fastest_mode, verdict_from_history
-from ..integrators.watch import watch, watch_table
+from ..integrators.watch import watch_rows, watch_table
 from .base import Observer
 
 __all__ = ["Criterion", "StabilityMonitor", "verdict_from_history"]
@@ -24,7 +24,7 @@ class StabilityMonitor(Observer):
         proj = run.projector
         self.P_theta = np.ascontiguousarray(proj.P_theta)
         self.P_w = np.ascontiguousarray(proj.P_w)
-        self.table = watch_table(self.P_theta, self.P_w)  # for the compiled loop's watch_rows
+        self.table = watch_table(self.P_theta, self.P_w)  # also the compiled loop's
         self.max_theta = np.zeros(self.P_theta.shape[0])
         self.max_w = np.zeros(self.P_w.shape[0])
         self.onset = np.full(min(self.criterion.modes, self.P_theta.shape[0]), math.nan)
@@ -32,8 +32,8 @@ class StabilityMonitor(Observer):
 
     def update(self, state, row) -> bool:
         """Watch one state (the same compiled watch as the compiled time loop's)."""
-        watch(np.ascontiguousarray(state.U), float(state.t), self.P_theta, self.P_w, self.max_theta, self.max_w,
-              self.onset, self.criterion.level, self.criterion.horizon)
+        watch_rows(np.ascontiguousarray(state.U), float(state.t), *self.table, self.max_theta, self.max_w, self.onset,
+                   self.criterion.level, self.criterion.horizon)
         self.t_last = state.t
         return self.stop_when_unstable and self.unstable
 
