@@ -71,6 +71,10 @@ class RowBuffer:
     def __len__(self) -> int:
         return self.n
 
+    def emptied(self) -> "RowBuffer":
+        """A new, empty buffer for the same series."""
+        return RowBuffer(self._taken)
+
     def add(self, row: Row) -> None:
         """Take the values of ``row``."""
         k = self.n

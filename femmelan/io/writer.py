@@ -227,11 +227,10 @@ class HDF5Writer(Observer):
         into the :class:`RowBuffer`); write the buffer when ``flush_interval`` has passed."""
         if row is not None and self._file is not None:
             self._pending.add(row)
-            if time.monotonic() - self._last_flush >= self.flush_interval:
-                if self.flush_interval > 0.0 and self._hand_off():
-                    self._last_flush = time.monotonic()
-                elif self.flush_interval <= 0.0:
-                    self.flush()
+            if self.flush_interval <= 0.0:
+                self.flush()
+            elif time.monotonic() - self._last_flush >= self.flush_interval and self._hand_off():
+                self._last_flush = time.monotonic()
         return False
 
     def _hand_off(self) -> bool:
@@ -241,7 +240,7 @@ class HDF5Writer(Observer):
             self._thread = _BlockThread(self._write_block, name=f"femmelan-writer-{self.path.name}")
         if not self._thread.submit(self._pending):
             return False
-        self._pending = RowBuffer([s for s, _ in self._series])
+        self._pending = self._pending.emptied()
         return True
 
     def flush(self) -> None:
@@ -251,7 +250,7 @@ class HDF5Writer(Observer):
             return
         if self._thread is not None:
             self._thread.wait()
-        pending, self._pending = self._pending, RowBuffer([s for s, _ in self._series])
+        pending, self._pending = self._pending, self._pending.emptied()
         self._write_block(pending)
         self._last_flush = time.monotonic()
 
