@@ -27,12 +27,13 @@ import numba as nb
 import numpy as np
 
 from ..linalg import SINGULAR
-from ..model.kernels import QP_FIELDS
 
 __all__ = ["batch_cholesky", "batch_solve3", "batch_woodbury", "batch_cable_terms", "self_check"]
 
 _W = (0, 1, 4, 5)
 _T = (2, 3, 6, 7)
+#: per-lane values at each quadrature point: cos θ, sin θ, θ_x, p₊, p₋, r₊, r₋
+LANE_FIELDS = 7
 
 
 # ------------------------------------------------------------------ linear algebra
@@ -382,5 +383,5 @@ def batch_cable_terms(U, A, A_tan, rhs, slots, constrained, res, band, b, kcw, r
 def cable_work(slots, L: int) -> tuple:
     """The workspace of :func:`batch_cable_terms` for ``L`` lanes."""
     yp = slots[0][0].yp
-    return (np.zeros(yp.shape + (QP_FIELDS, L)), np.zeros(L), np.zeros(L), np.zeros((3, L)))
+    return (np.zeros(yp.shape + (LANE_FIELDS, L)), np.zeros(L), np.zeros(L), np.zeros((3, L)))
 

@@ -250,7 +250,9 @@ def _empty_geometry(kind, n_pos: int):
     """A geometry of ``kind`` with no elements (the same array types: one compiled loop)."""
     arrays = {"N": np.zeros((1, 4)), "N_s": np.zeros((1, 4)), "weights": np.zeros(1), "h": np.zeros(0),
               "yp": np.zeros((0, 1)), "xi": np.zeros((0, 1)), "k": np.zeros((0, 1)), "delta0": np.zeros((0, 1)),
-              "pos": np.zeros(n_pos, dtype=np.int64), "scatter": np.zeros((3, 0), dtype=np.int64)}
+              "pos": np.zeros(n_pos, dtype=np.int64), "scatter": np.zeros((3, 0), dtype=np.int64),
+              "W_t": np.zeros((1, 0)), "yp_t": np.zeros((1, 0)), "xi_t": np.zeros((1, 0)), "N_t": np.zeros((1, 4, 0)),
+              "Nx_t": np.zeros((1, 4, 0))}
     return kind(*(arrays[name] for name in kind._fields))
 
 

@@ -56,7 +56,7 @@ def inactive_slots(space) -> dict:
                                             np.ascontiguousarray(space.element_lengths, dtype=float), none,
                                             none.copy(), np.zeros(17, dtype=np.int64),
                                             np.zeros((3, 0), dtype=np.int64))
-    return {"cables": (geo, 0.0, 0.0, 0.0, P, np.empty((0, 0, kernels.QP_FIELDS))),
+    return {"cables": (geo, 0.0, 0.0, 0.0, P, np.empty((kernels.QP_FIELDS, 0, 0))),
             "loads": loads.inactive_load_data(space),
             "free_cables": (geo, 0.0, 0.0),
             "hangers": (hangers, 0.0)}

@@ -13,7 +13,9 @@ reference shape tables and weights on the unit element (n_q × 4, n_q), the elem
 lengths ``h`` (n_el,), the rest slope and ``ξ`` at the quadrature points (n_el × n_q)
 and ``pos`` = ``[d, p₀ … p₇]``: the DOFs per node ``d`` and the element-local positions
 of the coefficients ``(w₀, w₀', θ₀, θ₀', w₁, w₁', θ₁, θ₁')`` (``0 … 7`` in the deck
-space), so that the kernels run on non-uniform meshes and in spaces with more fields.
+space), so that the kernels run on non-uniform meshes and in spaces with more fields;
+then the same tables point-major (``W = ŵ h``, ``y'``, ``ξ``, ``S N̂``, ``S N̂_s / h`` with the
+elements innermost), which the inextensible model's kernels vectorise over.
 Residuals and bands are *added to*, so that the caller can start from a linear part.
 """
 
@@ -39,6 +41,12 @@ class CableGeometry(NamedTuple):
     yp: np.ndarray  # (n_el, n_q) rest slope y'
     xi: np.ndarray  # (n_el, n_q) ξ = sqrt(1 + y'²)
     pos: np.ndarray  # (9,) int64: DOFs per node, then the 8 local positions
+    # the same, point-major (elements innermost) for the element-vectorised kernels:
+    W_t: np.ndarray  # (n_q, n_el) quadrature weights on the elements, ŵ_q h_e [m]
+    yp_t: np.ndarray  # (n_q, n_el) y'
+    xi_t: np.ndarray  # (n_q, n_el) ξ
+    N_t: np.ndarray  # (n_q, 4, n_el) physical shape values S_a N̂ (S = (1, h, 1, h))
+    Nx_t: np.ndarray  # (n_q, 4, n_el) physical x-derivatives S_a N̂_s / h [1/m]
 
 
 def cable_geometry(space, bridge, fields: tuple[str, str] = ("w", "theta")) -> CableGeometry:
@@ -51,8 +59,16 @@ def cable_geometry(space, bridge, fields: tuple[str, str] = ("w", "theta")) -> C
     yp = bridge.cable_slope(x)
     lw, lt = space.local_dofs(fields[0]), space.local_dofs(fields[1])
     pos = np.array([space.dofs_per_node, lw[0], lw[1], lt[0], lt[1], lw[2], lw[3], lt[2], lt[3]], dtype=np.int64)
-    arrays = (N, Ns, w, space.element_lengths, yp, np.sqrt(1.0 + yp * yp))
-    return CableGeometry(*(np.ascontiguousarray(a, dtype=float) for a in arrays), pos)
+    h = np.asarray(space.element_lengths, dtype=float)
+    slope = np.array([1.0, 0.0, 1.0, 0.0])  # S_a = 1 for values, h for slopes (as _element_tables)
+    S = np.where(slope[:, None] == 1.0, 1.0, h[None, :])  # (4, n_el)
+    N_t = S[None, :, :] * N[:, :, None]
+    Nx_t = S[None, :, :] * Ns[:, :, None] / h[None, None, :]
+    xi = np.sqrt(1.0 + yp * yp)
+    arrays = (N, Ns, w, h, yp, xi)
+    point_major = (w[:, None] * h[None, :], yp.T, xi.T, N_t, Nx_t)
+    return CableGeometry(*(np.ascontiguousarray(a, dtype=float) for a in arrays), pos,
+                         *(np.ascontiguousarray(a, dtype=float) for a in point_major))
 
 
 def shape_products(N, Nx):
@@ -62,7 +78,15 @@ def shape_products(N, Nx):
                                          axis=1))
 
 
-QP_FIELDS = 7  # per quadrature point: cos θ, sin θ, θ_x, p₊, p₋, r₊, r₋
+QP_FIELDS = 9  # rows of the point table (n_q × n_el each): cos θ, sin θ, θ_x, p₊, p₋, r₊, r₋, W (r± − ξ)
+
+#: elements per block of :func:`add_cable_terms`' element sums.  A block's values live in one
+#: flat buffer, row ``r`` at ``r · BLOCK`` (a compile-time constant): the compiler then sees
+#: that the rows do not overlap and vectorises the loops over the block's elements.
+BLOCK = 32
+# rows of the block buffer: coefficients (12), local force (8), gradients (2 × 8), matrix (8 × 8)
+_CO, _RE, _BE, _KE = 0, 12 * BLOCK, 20 * BLOCK, 36 * BLOCK
+_ELEMENT_ROWS = 36 + 64
 
 
 @nb.njit(cache=True, inline="always")
@@ -101,49 +125,101 @@ def _stretch(p, yp, xi):
 
 
 @nb.njit(cache=True)
+def _node_major(U, d, Un):
+    """``Un[f, k] = U[d k + f]``: the DOFs of field slot ``f`` at node ``k`` side by side, so
+    that the element-vectorised loops read an element's coefficients as contiguous rows."""
+    n_nodes = Un.shape[1]
+    for k in range(n_nodes):
+        for f in range(d):
+            Un[f, k] = U[d * k + f]
+
+
+@nb.njit(cache=True, inline="always")
+def _coefficient_row(Un, pos, d, a, n_el):
+    """The row of ``Un`` that holds the coefficient at element-local position ``pos[1 + a]``
+    of every element, from element 0 on (a view: node ``e + pos // d``, slot ``pos % d``)."""
+    p = pos[1 + a]
+    return Un[p % d, p // d:p // d + n_el]
+
+
+@nb.njit(cache=True, inline="always")
+def _interpolate(Un, pos, d, slots, shapes, q, n_el, out):
+    """``out[e] = Σ_a U_e[slots[a]] shapes[q, a, e]`` (a = 0 … 3, summed from 0.0 in this order,
+    as a point-by-point loop does), vectorised over the elements."""
+    u0 = _coefficient_row(Un, pos, d, slots[0], n_el)
+    u1 = _coefficient_row(Un, pos, d, slots[1], n_el)
+    u2 = _coefficient_row(Un, pos, d, slots[2], n_el)
+    u3 = _coefficient_row(Un, pos, d, slots[3], n_el)
+    s0, s1, s2, s3 = shapes[q, 0], shapes[q, 1], shapes[q, 2], shapes[q, 3]
+    for e in range(n_el):
+        out[e] = (((0.0 + u0[e] * s0[e]) + u1[e] * s1[e]) + u2[e] * s2[e]) + u3[e] * s3[e]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _point_table(U, geo, ell, v):
+    """Every quadrature point's ``cos θ, sin θ, θ_x, p±, r±`` and ``W (r± − ξ)`` into the rows of
+    ``v`` (:data:`QP_FIELDS`, n_q, n_el), vectorised over the elements: one loop per row,
+    the same operations in the same order as a point-by-point loop, so the same bits;
+    ``cos``, ``sin`` are libm's, point by point."""
+    pos, W_t, yp_t, xi_t, N_t, Nx_t = geo[6], geo[7], geo[8], geo[9], geo[10], geo[11]
+    n_q, n_el = yp_t.shape
+    d = pos[0]
+    Un = np.empty((d, n_el + 1))
+    _node_major(U, d, Un)
+    fields = np.empty((2, n_el))  # w_x, θ
+    w_x, th = fields[0], fields[1]
+    for q in range(n_q):
+        c_r, s_r, tx_r, pp_r, pm_r, rp_r, rm_r, gp_r, gm_r = (v[0, q], v[1, q], v[2, q], v[3, q], v[4, q], v[5, q],
+                                                              v[6, q], v[7, q], v[8, q])
+        y_r, x_r, w_r = yp_t[q], xi_t[q], W_t[q]
+        _interpolate(Un, pos, d, _W, Nx_t, q, n_el, w_x)
+        _interpolate(Un, pos, d, _T, N_t, q, n_el, th)
+        _interpolate(Un, pos, d, _T, Nx_t, q, n_el, tx_r)
+        for e in range(n_el):
+            c_r[e] = math.cos(th[e])
+            s_r[e] = math.sin(th[e])
+        for e in range(n_el):
+            pp_r[e] = y_r[e] + w_x[e] + ell * c_r[e] * tx_r[e]
+        for e in range(n_el):
+            pm_r[e] = y_r[e] + w_x[e] - ell * c_r[e] * tx_r[e]
+        for e in range(n_el):
+            rp_r[e] = math.sqrt(1.0 + pp_r[e] * pp_r[e])
+        for e in range(n_el):
+            rm_r[e] = math.sqrt(1.0 + pm_r[e] * pm_r[e])
+        # W (p − y')(p + y')/(r + ξ) = W (r − ξ), in this order (results unchanged since 0.1)
+        for e in range(n_el):
+            gp_r[e] = w_r[e] * (pp_r[e] - y_r[e]) * (pp_r[e] + y_r[e]) / (rp_r[e] + x_r[e])
+        for e in range(n_el):
+            gm_r[e] = w_r[e] * (pm_r[e] - y_r[e]) * (pm_r[e] + y_r[e]) / (rm_r[e] + x_r[e])
+
+
+@nb.njit(cache=True, error_model="numpy")
 def _cable_pass(U, geo, ell, H, qp):
     """One pass over the quadrature points: ``(Σ± H ∫ ξ (r± − ξ), Γ₊, Γ₋)``, with ``r − ξ``
-    accumulated as ``(p − y')(p + y')/(r + ξ)``; if ``qp`` is not empty (n_el × n_q × 7),
-    also store ``cos θ, sin θ, θ_x, p±, r±`` per quadrature point for the assembly."""
-    wr, yp, xi, pos = geo[2], geo[4], geo[5], geo[6]
-    n_el, n_q = yp.shape
-    store = qp.shape[0] > 0
-    Ne = np.empty((n_q, 4))
-    Nxe = np.empty((n_q, 4))
+    accumulated as ``(p − y')(p + y')/(r + ξ)`` element by element, point by point; the
+    point table (:func:`_point_table`) goes into ``qp`` (:data:`QP_FIELDS` × n_q × n_el)
+    if it is not empty, for the assembly."""
+    yp_t, xi_t = geo[8], geo[9]
+    n_q, n_el = yp_t.shape
+    v = qp if qp.shape[1] > 0 else np.empty((QP_FIELDS, n_q, n_el))
+    _point_table(U, geo, ell, v)
     rest = 0.0
     gp = 0.0
     gm = 0.0
     for e in range(n_el):
-        h = _element_tables(geo, e, Ne, Nxe)
-        base = pos[0] * e
         for q in range(n_q):
-            w_x, th, th_x = _deck_fields(U, base, pos, q, Ne, Nxe)
-            c = math.cos(th)
-            twist = ell * c * th_x
-            y = yp[e, q]
-            pp = y + w_x + twist
-            pm = y + w_x - twist
-            rp = math.sqrt(1.0 + pp * pp)
-            rm = math.sqrt(1.0 + pm * pm)
-            W = wr[q] * h
-            # W (p − y')(p + y')/(r + ξ) = W (r − ξ), in this order (results unchanged since 0.1)
-            gp += W * (pp - y) * (pp + y) / (rp + xi[e, q])
-            gm += W * (pm - y) * (pm + y) / (rm + xi[e, q])
-            if H != 0.0:
-                rest += W * H * xi[e, q] * (_stretch(pp, y, xi[e, q])[1] + _stretch(pm, y, xi[e, q])[1])
-            if store:
-                v = qp[e, q]
-                v[0] = c
-                v[1] = math.sin(th)
-                v[2] = th_x
-                v[3] = pp
-                v[4] = pm
-                v[5] = rp
-                v[6] = rm
+            gp += v[7, q, e]
+            gm += v[8, q, e]
+    if H != 0.0:
+        W_t = geo[7]
+        for e in range(n_el):
+            for q in range(n_q):
+                y, x = yp_t[q, e], xi_t[q, e]
+                rest += W_t[q, e] * H * x * (_stretch(v[3, q, e], y, x)[1] + _stretch(v[4, q, e], y, x)[1])
     return rest, gp, gm
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def add_cable_terms(U, geo, H, ell, kc, res, band, b, with_band, qp, P, torque):
     """Add the cable force to ``res`` and (if ``with_band``) the local tangent to ``band``;
     write the cable gradients ``b[0] = b₊``, ``b[1] = b₋``.  Returns ``(Γ₊, Γ₋)``.
@@ -152,114 +228,168 @@ def add_cable_terms(U, geo, H, ell, kc, res, band, b, with_band, qp, P, torque):
     ``Σ W e`` of :mod:`~femmelan.model.loads`: force ``−τ_q cos θ N_θ``, tangent
     ``+τ_q sin θ N_θ N_θᵀ``, into the same element sums (no pass of its own).
 
-    ``qp`` is a workspace of shape (n_el, n_q, :data:`QP_FIELDS`), ``P`` the shape-product
+    ``qp`` is a workspace of shape (:data:`QP_FIELDS`, n_q, n_el), ``P`` the shape-product
     tables of :func:`shape_products` on the unit reference element (n_q, 4, 4, 4).  Per
     element the contributions are summed in local 8-vectors ``d± = ∂p±/∂U_e`` and an
     8 × 8 matrix, then added to the global arrays once.  The reference products are
     scaled to the element by ``h^{-k}`` (k derivatives) in the coefficients and by
     ``S_a S_b`` (slope shapes carry ``h``) when the matrix is scattered.
+
+    The element sums run over blocks of :data:`BLOCK` elements with the elements innermost
+    (vectorised); each element's sums take the same terms in the same order as an
+    element-by-element loop, and the block's sums are scattered element by element, so
+    the results do not depend on the blocking (bit for bit).
     """
-    wr, yp, xi, pos = geo[2], geo[4], geo[5], geo[6]
-    n_el, n_q = yp.shape
+    pos, he = geo[6], geo[3]
+    n_q, n_el = geo[7].shape
     kd = band.shape[1] - 1
     _, gam_p, gam_m = _cable_pass(U, geo, ell, 0.0, qp)
     b[:, :] = 0.0
-    Ne = np.empty((n_q, 4))
-    Nxe = np.empty((n_q, 4))
-    dp = np.empty(8)
-    dm = np.empty(8)
-    Ke = np.empty((8, 8))
-    re = np.empty(8)
-    be = np.empty((2, 8))
-    scale = np.empty(8)
     loaded = torque.shape[0] > 0
-    for e in range(n_el):
-        h = _element_tables(geo, e, Ne, Nxe)
-        base = pos[0] * e
-        inv_h = 1.0 / h
-        inv_h2 = inv_h * inv_h
-        Ke[:, :] = 0.0
-        re[:] = 0.0
-        be[:, :] = 0.0
+    # flat views: the block loops index them directly (a view per block and row costs more than the loop)
+    n_t = n_q * n_el
+    qpf = qp.reshape(QP_FIELDS * n_t)
+    Wf, xif, Nf, Nxf = geo[7].reshape(n_t), geo[9].reshape(n_t), geo[10].reshape(4 * n_t), geo[11].reshape(4 * n_t)
+    x = np.empty(_ELEMENT_ROWS * BLOCK)
+    scale = np.empty(8)
+    for e0 in range(0, n_el, BLOCK):
+        m = min(BLOCK, n_el - e0)
+        for r in range(_RE, _KE + (64 * BLOCK if with_band else 0)):
+            x[r] = 0.0
         for q in range(n_q):
-            v = qp[e, q]
-            c, s, th_x, pp, pm, rp, rm = v[0], v[1], v[2], v[3], v[4], v[5], v[6]
-            W = wr[q] * h
-            Tp = H * xi[e, q] + kc * gam_p
-            Tm = H * xi[e, q] + kc * gam_m
-            chi_p = pp / rp
-            chi_m = pm / rm
-            # d± = ∂p±/∂U_e: N_x on the w DOFs, ±ℓ g on the θ DOFs, g = cos θ N_x − sin θ θ_x N
+            _point_coefficients(qpf, n_t, q * n_el + e0, m, Wf, xif, he, e0, torque, q, loaded, H, kc, gam_p, gam_m,
+                                ell, with_band, x)
             for a in range(4):
-                g = ell * (c * Nxe[q, a] - s * th_x * Ne[q, a])
-                dp[_W[a]] = Nxe[q, a]
-                dm[_W[a]] = Nxe[q, a]
-                dp[_T[a]] = g
-                dm[_T[a]] = -g
-            fp = W * Tp * chi_p
-            fm = W * Tm * chi_m
+                o = (4 * q + a) * n_el + e0  # shape tables (n_q, 4, n_el)
+                r_w, r_t = _RE + _W[a] * BLOCK, _RE + _T[a] * BLOCK
+                bp_w, bp_t = _BE + _W[a] * BLOCK, _BE + _T[a] * BLOCK
+                bm_w, bm_t = bp_w + 8 * BLOCK, bp_t + 8 * BLOCK
+                for k in range(m):
+                    nx = Nxf[o + k]
+                    g = ell * (x[_CO + 10 * BLOCK + k] * nx - x[_CO + 11 * BLOCK + k] * Nf[o + k])
+                    fp, fm = x[_CO + k], x[_CO + BLOCK + k]
+                    x[r_w + k] += fp * nx + fm * nx
+                    x[r_t + k] += fp * g + fm * -g
+                    x[bp_w + k] += x[_CO + 2 * BLOCK + k] * nx
+                    x[bp_t + k] += x[_CO + 2 * BLOCK + k] * g
+                    x[bm_w + k] += x[_CO + 3 * BLOCK + k] * nx
+                    x[bm_t + k] += x[_CO + 3 * BLOCK + k] * -g
+                if loaded:
+                    for k in range(m):
+                        x[r_t + k] -= torque[e0 + k, q] * x[_CO + 10 * BLOCK + k] * Nf[o + k]
+            if with_band:
+                _add_point_matrix(x, P, q, m)
+        for k in range(m):
+            e = e0 + k
+            base = pos[0] * e
+            h = he[e]
             for a in range(8):
-                re[a] += fp * dp[a] + fm * dm[a]
-                be[0, a] += W * chi_p * dp[a]
-                be[1, a] += W * chi_m * dm[a]
-            tq = torque[e, q] if loaded else 0.0
-            if loaded:
-                for a in range(4):
-                    re[_T[a]] -= tq * c * Ne[q, a]
-            if not with_band:
-                continue
-            kp = W * Tp / (rp * rp * rp)  # W T₊ χ'(p₊)
-            km = W * Tm / (rm * rm * rm)
-            # Σ± k± d± d±ᵀ with d₋ = d₊ on w and −d₊ on θ gives (k₊ + k₋) on the w–w and θ–θ
-            # blocks and (k₊ − k₋) on w–θ; with g = cos θ N_x − sin θ θ_x N every block is a
-            # combination of the shape-product tables P[0] = N_x N_xᵀ, P[1] = N_x Nᵀ + N N_xᵀ,
-            # P[2] = N Nᵀ, P[3] = N_x Nᵀ; the θ–θ block also gets
-            # −Σ± T± χ(p±)(±ℓ)(sin θ δθ Δθ)_x = −τ (sin θ P[1] + cos θ θ_x P[2]).
-            # Reference tables: P[k] of the element = S S̃ᵀ P̂[k] / h^(derivatives).
-            k_same = kp + km
-            k_mixed = ell * (kp - km)
-            tau = ell * (fp - fm)
-            l2 = ell * ell * k_same
-            sx = s * th_x
-            c_ww = k_same * inv_h2
-            c_tt0 = l2 * c * c * inv_h2
-            c_tt1 = (-l2 * c * sx - tau * s) * inv_h
-            c_tt2 = l2 * sx * sx - tau * c * th_x + tq * s
-            c_wt0 = k_mixed * c * inv_h2
-            c_wt3 = -k_mixed * sx * inv_h
-            for bb in range(4):
-                wb = _W[bb]
-                tb = _T[bb]
-                for a in range(bb + 1):
-                    p0 = P[q, 0, a, bb]
-                    Ke[_W[a], wb] += c_ww * p0
-                    Ke[_T[a], tb] += c_tt0 * p0 + c_tt1 * P[q, 1, a, bb] + c_tt2 * P[q, 2, a, bb]
-                for a in range(4):  # w_a–θ_bb, upper triangle
-                    wa = _W[a]
-                    v = c_wt0 * P[q, 0, a, bb] + c_wt3 * P[q, 3, a, bb]
-                    if wa < tb:
-                        Ke[wa, tb] += v
-                    else:
-                        Ke[tb, wa] += v
-        for a in range(8):
-            i = base + pos[1 + a]
-            res[i] += re[a]
-            b[0, i] += be[0, a]
-            b[1, i] += be[1, a]
-        if with_band:
-            for a in range(8):
-                scale[a] = h if pos[1 + a] % 2 == 1 else 1.0
-            for j in range(8):
-                pj = pos[1 + j]
-                for i in range(j + 1):
-                    band[base + pj, kd + pos[1 + i] - pj] += Ke[i, j] * scale[i] * scale[j]
+                i = base + pos[1 + a]
+                res[i] += x[_RE + a * BLOCK + k]
+                b[0, i] += x[_BE + a * BLOCK + k]
+                b[1, i] += x[_BE + (8 + a) * BLOCK + k]
+            if with_band:
+                for a in range(8):
+                    scale[a] = h if pos[1 + a] % 2 == 1 else 1.0
+                for j in range(8):
+                    pj = pos[1 + j]
+                    for i in range(j + 1):
+                        band[base + pj, kd + pos[1 + i] - pj] += x[_KE + (8 * i + j) * BLOCK + k] * scale[i] * scale[j]
     return gam_p, gam_m
+
+
+@nb.njit(cache=True, inline="always")
+def _point_coefficients(qpf, n_t, o, m, Wf, xif, he, e0, torque, q, loaded, H, kc, gam_p, gam_m, ell, with_band, x):
+    """At point ``q`` of the block's ``m`` elements from ``e0`` (offset ``o = q n_el + e0`` in the
+    flat point tables, ``n_t = n_q n_el`` apart), the coefficients of the force and tangent
+    sums into the rows ``_CO + r`` of the block buffer ``x``: ``W T± χ±`` (0, 1), ``W χ±``
+    (2, 3), ``cos θ`` (10), ``sin θ θ_x`` (11), and with the band the tangent's ``c_ww, c_tt0,
+    c_tt1, c_tt2, c_wt0, c_wt3`` (4–9).
+
+    ``d± = ∂p±/∂U_e`` is ``N_x`` on the w DOFs and ``±ℓ g`` on the θ DOFs,
+    ``g = cos θ N_x − sin θ θ_x N``; ``Σ± k± d± d±ᵀ`` (``k± = W T± χ'(p±) = W T± / r±³``)
+    with ``d₋ = d₊`` on w and ``−d₊`` on θ gives ``k₊ + k₋`` on the w–w and θ–θ blocks and
+    ``k₊ − k₋`` on w–θ; every block is a combination of the shape-product tables
+    ``P[0] = N_x N_xᵀ, P[1] = N_x Nᵀ + N N_xᵀ, P[2] = N Nᵀ, P[3] = N_x Nᵀ`` (reference
+    tables, scaled by ``h^(−derivatives)`` here); the θ–θ block also gets
+    ``−Σ± T± χ(p±)(±ℓ)(sin θ δθ Δθ)_x = −τ (sin θ P[1] + cos θ θ_x P[2])``, ``τ = ℓ W (T₊χ₊ − T₋χ₋)``,
+    and the loads' torque ``+τ_q sin θ P[2]``."""
+    for k in range(m):
+        i = o + k
+        c, s, th_x = qpf[i], qpf[n_t + i], qpf[2 * n_t + i]
+        pp, pm, rp, rm = qpf[3 * n_t + i], qpf[4 * n_t + i], qpf[5 * n_t + i], qpf[6 * n_t + i]
+        W = Wf[i]
+        Tp = H * xif[i] + kc * gam_p
+        Tm = H * xif[i] + kc * gam_m
+        chi_p = pp / rp
+        chi_m = pm / rm
+        fp = W * Tp * chi_p
+        fm = W * Tm * chi_m
+        x[_CO + k] = fp
+        x[_CO + BLOCK + k] = fm
+        x[_CO + 2 * BLOCK + k] = W * chi_p
+        x[_CO + 3 * BLOCK + k] = W * chi_m
+        x[_CO + 10 * BLOCK + k] = c
+        x[_CO + 11 * BLOCK + k] = s * th_x
+    if not with_band:
+        return
+    for k in range(m):
+        i = o + k
+        c, s, th_x = qpf[i], qpf[n_t + i], qpf[2 * n_t + i]
+        rp, rm = qpf[5 * n_t + i], qpf[6 * n_t + i]
+        W = Wf[i]
+        inv_h = 1.0 / he[e0 + k]
+        inv_h2 = inv_h * inv_h
+        Tp = H * xif[i] + kc * gam_p
+        Tm = H * xif[i] + kc * gam_m
+        fp, fm = x[_CO + k], x[_CO + BLOCK + k]
+        kp = W * Tp / (rp * rp * rp)
+        km = W * Tm / (rm * rm * rm)
+        k_same = kp + km
+        k_mixed = ell * (kp - km)
+        tau = ell * (fp - fm)
+        l2 = ell * ell * k_same
+        sx = x[_CO + 11 * BLOCK + k]
+        tq = torque[e0 + k, q] if loaded else 0.0
+        x[_CO + 4 * BLOCK + k] = k_same * inv_h2
+        x[_CO + 5 * BLOCK + k] = l2 * c * c * inv_h2
+        x[_CO + 6 * BLOCK + k] = (-l2 * c * sx - tau * s) * inv_h
+        x[_CO + 7 * BLOCK + k] = l2 * sx * sx - tau * c * th_x + tq * s
+        x[_CO + 8 * BLOCK + k] = k_mixed * c * inv_h2
+        x[_CO + 9 * BLOCK + k] = -k_mixed * sx * inv_h
+
+
+@nb.njit(cache=True, inline="always")
+def _add_point_matrix(x, P, q, m):
+    """Add point ``q``'s tangent to the upper triangles of the block's element matrices (rows
+    ``_KE + 8 i + j`` of the block buffer ``x``), from the coefficient rows of
+    :func:`_point_coefficients`."""
+    for bb in range(4):
+        wb = _W[bb]
+        tb = _T[bb]
+        for a in range(bb + 1):
+            p0 = P[q, 0, a, bb]
+            p1 = P[q, 1, a, bb]
+            p2 = P[q, 2, a, bb]
+            k_ww = _KE + (8 * _W[a] + wb) * BLOCK
+            k_tt = _KE + (8 * _T[a] + tb) * BLOCK
+            for k in range(m):
+                x[k_ww + k] += x[_CO + 4 * BLOCK + k] * p0
+                x[k_tt + k] += (x[_CO + 5 * BLOCK + k] * p0 + x[_CO + 6 * BLOCK + k] * p1
+                                + x[_CO + 7 * BLOCK + k] * p2)
+        for a in range(4):  # w_a–θ_bb, upper triangle
+            wa = _W[a]
+            p0 = P[q, 0, a, bb]
+            p3 = P[q, 3, a, bb]
+            k_wt = _KE + ((8 * wa + tb) if wa < tb else (8 * tb + wa)) * BLOCK
+            for k in range(m):
+                x[k_wt + k] += x[_CO + 8 * BLOCK + k] * p0 + x[_CO + 9 * BLOCK + k] * p3
 
 
 @nb.njit(cache=True)
 def cable_lengths(U, geo, ell):
     """Length changes of the two cables ``(Γ₊, Γ₋)`` [m]."""
-    _, gp, gm = _cable_pass(U, geo, ell, 0.0, np.empty((0, 0, QP_FIELDS)))
+    _, gp, gm = _cable_pass(U, geo, ell, 0.0, np.empty((QP_FIELDS, 0, 0)))
     return gp, gm
 
 
@@ -267,7 +397,7 @@ def cable_lengths(U, geo, ell):
 def cable_energy(U, geo, H, ell, kc):
     """The cable terms of the potential energy of MODEL.md §2 [J]:
     ``(Σ± H ∫ ξ (r± − ξ), Σ± (kc/2) Γ±²)``."""
-    rest, gp, gm = _cable_pass(U, geo, ell, H, np.empty((0, 0, QP_FIELDS)))
+    rest, gp, gm = _cable_pass(U, geo, ell, H, np.empty((QP_FIELDS, 0, 0)))
     return rest, 0.5 * kc * (gp * gp + gm * gm)
 
 

@@ -263,7 +263,7 @@ def _add_theta_block(Ke, base, pos, kd, band):
 def add_torque(U, data, out, qp, reuse):
     """``out += ∫ p e cos θ N_θ`` [N m]: the θ part of the load force ``f_L`` at the time last
     set; with ``reuse`` the points on whole elements take ``cos θ`` from ``qp``, the cables'
-    quadrature-point values at this ``U`` (n_el × n_q × ≥ 1)."""
+    quadrature-point values at this ``U`` (row 0: ``cos θ``, n_q × n_el)."""
     pos, points, ids, count = data[3], data[6], data[7], data[9]
     for j in range(count[1]):
         W = points[j, 0] * points[j, 1]
@@ -271,7 +271,7 @@ def add_torque(U, data, out, qp, reuse):
             continue
         e, q = ids[j, 0], ids[j, 1]
         base = pos[0] * e
-        fc = W * (qp[e, q, 0] if reuse and q >= 0 else math.cos(_theta(U, base, pos, points, j)))
+        fc = W * (qp[0, q, e] if reuse and q >= 0 else math.cos(_theta(U, base, pos, points, j)))
         for a in range(4):
             out[base + pos[5 + a]] += fc * points[j, 2 + a]
 

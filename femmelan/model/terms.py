@@ -111,7 +111,7 @@ class Cables(Term):
         b = self.bridge
         geo = kernels.cable_geometry(model.space, b)
         P = kernels.shape_products(geo.N, geo.N_s)
-        qp = np.empty(geo.yp.shape + (kernels.QP_FIELDS,))
+        qp = np.empty((kernels.QP_FIELDS,) + geo.yp_t.shape)
         return (geo, b.H, b.ell, b.cable_stiffness, P, qp)
 
     def energy(self, model, U):
