@@ -152,7 +152,7 @@ def batch_woodbury(R, Bt, kc, need, acc, small, z, status):
 
 @nb.njit(cache=True, error_model="numpy")
 def _cable_pass(U, geo, ell, qp, gp, gm, tmp):
-    """:func:`femmelan.model.kernels._cable_pass` with ``H = 0`` and storage, per lane:
+    """:func:`femmelan.model.cable_points._cable_pass` with ``H = 0`` and storage, per lane:
     ``gp, gm`` (L,) get ``Γ±``, ``qp`` (n_el, n_q, 7, L) the quadrature-point values."""
     N, Ns, wr, he, yp, xi, pos = geo[0], geo[1], geo[2], geo[3], geo[4], geo[5], geo[6]
     n_el, n_q = yp.shape
