@@ -172,7 +172,7 @@ class Ensemble:
     def _buffers(self, L: int):
         n, kd1, rank = self._n, self._kd1, assembly.RANK
         lw = (np.full(L, -1, np.int64), np.zeros(L, np.int64), np.zeros(L, np.int64), np.zeros(L, np.int64),
-              np.zeros((L, 3)), np.zeros((L, ROWS, n)), np.zeros((L, n, kd1)), np.zeros((L, rank, n)),
+              np.zeros((L, 4)), np.zeros((L, ROWS, n)), np.zeros((L, n, kd1)), np.zeros((L, rank, n)),
               np.zeros((L, rank)))
         lin = LinearWorkspace(n, kd1 - 1, rank)
         bw = (np.zeros((n, L)), np.zeros((n, L)), np.zeros((n, L)), np.zeros((n, kd1, L)), np.zeros((n, rank, L)),

@@ -21,7 +21,7 @@ import numba as nb
 
 from ..linalg import SINGULAR, _band_solve, dot
 from . import batched, loop
-from .newton import CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble
+from .newton import CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble, quadratic_stop
 from .watch import watch_rows
 
 __all__ = ["run_lanes", "RUNNING", "DONE", "STOPPED", "FAILED", "ROWS"]
@@ -46,6 +46,7 @@ def _begin(ln, sh, lw):
     fl[ln, 0] = max(force_scale, math.sqrt(dot(w[_RHS], w[_RHS])))
     fl[ln, 1] = math.inf
     fl[ln, 2] = math.inf
+    fl[ln, 3] = math.inf
     it[ln] = 0
 
 
@@ -122,33 +123,51 @@ def _finish_step(ln, mb, sh, lw):
 
 
 @nb.njit(cache=True)
+def _converged(ln, mb, sh, lw):
+    """The lane's stage converged: correct it, then predict the next stage or finish the step."""
+    kind, params, stages, stage_dt = sh[0], sh[1], sh[4], sh[5]
+    stage, it, its, work = lw[1], lw[2], lw[3], lw[5]
+    s = stage[ln]
+    w = work[ln]
+    its[ln] += it[ln]
+    loop.correct(kind, params[stages[s]], stage_dt[s], w[_U0], w[_V0], w[_A0], w[_U1], w[_V1], w[_A1], w[_UP])
+    if s + 1 < stages.size:
+        stage[ln] = s + 1
+        w[_U0, :] = w[_U1]
+        w[_V0, :] = w[_V1]
+        w[_A0, :] = w[_A1]
+        _begin(ln, sh, lw)
+    else:
+        _finish_step(ln, mb, sh, lw)
+
+
+@nb.njit(cache=True)
+def _accepts_unassembled(ln, sh, lw) -> bool:
+    """Whether the lane's iterate is accepted without its assembly, as
+    :func:`~femmelan.integrators.newton.newton_solve` accepts it (the plain form, no
+    algebraic DOFs: :func:`~femmelan.integrators.newton.quadratic_stop`)."""
+    fl = lw[4]
+    return (not sh[15] and sh[25].size == 0 and lw[2][ln] >= 2
+            and quadratic_stop(fl[ln, 3], fl[ln, 1], fl[ln, 2], sh[12], sh[13]))
+
+
+@nb.njit(cache=True)
 def _check(ln, rnorm, mb, sh, lw) -> bool:
     """Newton's tests after the lane's assembly (``rnorm = ||R||₂``), in the order of
     :func:`~femmelan.integrators.newton.newton_solve`: True if the lane goes on to a solve.
     A converged stage is completed here (the next stage or step is predicted), a failure
     makes the member leave."""
-    kind, params, stages, stage_dt = sh[0], sh[1], sh[4], sh[5]
     tol_res, tol_inc, max_iter = sh[12], sh[13], sh[14]
-    stage, it, its, fl, work = lw[1], lw[2], lw[3], lw[4], lw[5]
+    it, fl = lw[2], lw[4]
     rn = rnorm / fl[ln, 0]
+    fl[ln, 3] = rn
     inc, inc_prev = fl[ln, 1], fl[ln, 2]
     if not math.isfinite(rn):
         _leave(ln, mb, lw, FAILED, NON_FINITE)
         return False
     at_floor = inc <= 100.0 * tol_inc and inc > 0.5 * inc_prev
     if it[ln] > 0 and rn <= tol_res and (inc <= tol_inc or at_floor):
-        s = stage[ln]
-        w = work[ln]
-        its[ln] += it[ln]
-        loop.correct(kind, params[stages[s]], stage_dt[s], w[_U0], w[_V0], w[_A0], w[_U1], w[_V1], w[_A1], w[_UP])
-        if s + 1 < stages.size:
-            stage[ln] = s + 1
-            w[_U0, :] = w[_U1]
-            w[_V0, :] = w[_V1]
-            w[_A0, :] = w[_A1]
-            _begin(ln, sh, lw)
-        else:
-            _finish_step(ln, mb, sh, lw)
+        _converged(ln, mb, sh, lw)
         return False
     if it[ln] == max_iter:
         _leave(ln, mb, lw, FAILED, MAX_ITERATIONS)
@@ -270,6 +289,8 @@ def run_lanes(ticks, mb, sh, lw, bw, use_batched, shrink_below):
     for _ in range(ticks):
         busy = 0
         for ln in range(L):
+            if member[ln] >= 0 and _accepts_unassembled(ln, sh, lw):
+                _converged(ln, mb, sh, lw)  # its next stage or step is assembled in this pass
             if member[ln] >= 0 or _load(ln, mb, sh, lw):
                 busy += 1
         if busy == 0 or (queue[0] >= status_m.size and busy < shrink_below):

@@ -121,6 +121,19 @@ def _assemble(U0, U, A, A_tan, rhs, slots, constrained, res, band, b, kc, discre
     return math.sqrt(dot(res, res))
 
 
+@nb.njit(cache=True, inline="always")
+def quadratic_stop(rnorm_before, inc, inc_prev, tol_res, tol_inc) -> bool:
+    """Whether Newton may accept its current iterate without assembling its residual: the
+    iterate before passed the residual test (``rnorm_before = ||R||₂ / f_ref <= tol_res``),
+    the last increment passed the increment test (``inc <= tol_inc``) and both increments
+    show the quadratic regime (``inc <= inc_prev / 10`` and the next increment's estimate
+    ``inc³ / inc_prev² <= tol_inc``).  The iterate is then the one the residual test
+    would accept at the next assembly, which it saves (one residual assembly per step);
+    see :func:`newton_solve` for the margins measured."""
+    return (rnorm_before <= tol_res and inc <= tol_inc and inc <= 0.1 * inc_prev
+            and inc * inc * inc <= tol_inc * inc_prev * inc_prev)
+
+
 @nb.njit(cache=True)
 def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res, tol_inc, max_iter,
                  discrete_gradient, algebraic, mass, res, band, b, kc, dU, history, U_mid, scratch, lr_w,
@@ -150,13 +163,25 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
     the cable's shape is undetermined, the tangent nearly singular, and semismooth Newton
     cycles through equilibria (residuals 1e-13–1e-11, increments of millimetres, seen at
     the Tacoma case's 14.74 s) instead of converging; any of them is an equilibrium.
-    ``history[k] = (||R_k||₂ / f_ref, ||ΔU_k||_∞)``.
+    For the other models (no algebraic DOFs, not the discrete gradient) an iterate that
+    :func:`quadratic_stop` accepts is returned without the residual assembly that would
+    confirm it: in the Tacoma case at N = 128, dt = 2.5 ms (48 000 steps) every step stopped
+    at the same iterate as with that assembly, whose residual was at most 1.2e-7 × the
+    tolerance; at N = 512, dt = 10 ms (3 000 steps) the same, at most 1.5e-4 × (the other
+    quarter of the steps, whose first iterate's residual was above the tolerance, still
+    assemble it).
+    ``history[k] = (||R_k||₂ / f_ref, ||ΔU_k||_∞)`` (an accepted iterate's residual: NaN).
     """
     f_ref = max(force_scale, math.sqrt(dot(rhs, rhs)))
     inc = math.inf
     inc_prev = math.inf
     equilibria = 0  # consecutive iterates far inside the residual test (models with algebraic DOFs)
+    plain = algebraic.size == 0 and not discrete_gradient
     for it in range(max_iter + 1):
+        if plain and it >= 2 and quadratic_stop(history[it - 1, 0], inc, inc_prev, tol_res, tol_inc):
+            history[it, 0] = math.nan
+            history[it, 1] = math.nan
+            return CONVERGED, it
         # after an increment below tolerance convergence is likely: assemble the residual
         # alone first, and the tangent only if the test still fails
         quadratic = (algebraic.size > 0 and not discrete_gradient and math.isfinite(inc_prev)
