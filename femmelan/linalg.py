@@ -109,6 +109,29 @@ def dot(x, y):
     return acc
 
 
+@nb.njit(cache=True, inline="always")
+def _capacitance_2(b, rhs, kc, small):
+    """The capacitance system of :func:`factor_solve_lowrank` for two rows: its six sums in one
+    pass with six accumulators (each sum in the order of the generic loop: the same bits,
+    without waiting on one sum's additions before the next)."""
+    a00 = a01 = a02 = a10 = a11 = a12 = 0.0
+    for k in range(b.shape[1]):
+        b0, b1 = b[0, k], b[1, k]
+        y0, y1, y2 = rhs[k, 0], rhs[k, 1], rhs[k, 2]
+        a00 += b0 * y1
+        a01 += b0 * y2
+        a02 += b0 * y0
+        a10 += b1 * y1
+        a11 += b1 * y2
+        a12 += b1 * y0
+    small[0, 0] = 1.0 + kc[0] * a00
+    small[0, 1] = 0.0 + kc[0] * a01
+    small[0, 2] = kc[0] * a02
+    small[1, 0] = 0.0 + kc[1] * a10
+    small[1, 1] = 1.0 + kc[1] * a11
+    small[1, 2] = kc[1] * a12
+
+
 @nb.njit(cache=True)
 def factor_solve_lowrank(band, kc, b, r, x, chol, lu, ipiv, rhs, rhs_t, ints, chars, small, pivot_row):
     """``x = (B + Σᵢ kcᵢ bᵢ bᵢᵀ)⁻¹ r`` by one banded factorization and Woodbury; returns a status.
@@ -123,13 +146,16 @@ def factor_solve_lowrank(band, kc, b, r, x, chol, lu, ipiv, rhs, rhs_t, ints, ch
     if status == SINGULAR:
         return status
     # capacitance system (I + diag(kc) b Y) z = diag(kc) b y0, Y = rhs[:, 1:]
-    for i in range(m):
-        for j in range(m + 1):
-            col = j + 1 if j < m else 0  # small[:, :m] from Y, small[:, m] from y0
-            acc = 0.0
-            for k in range(n):
-                acc += b[i, k] * rhs[k, col]
-            small[i, j] = (1.0 if i == j else 0.0) + kc[i] * acc if j < m else kc[i] * acc
+    if m == 2:
+        _capacitance_2(b, rhs, kc, small)
+    else:
+        for i in range(m):
+            for j in range(m + 1):
+                col = j + 1 if j < m else 0  # small[:, :m] from Y, small[:, m] from y0
+                acc = 0.0
+                for k in range(n):
+                    acc += b[i, k] * rhs[k, col]
+                small[i, j] = (1.0 if i == j else 0.0) + kc[i] * acc if j < m else kc[i] * acc
     # Gaussian elimination with partial pivoting on the tiny m × m system
     for k in range(m):
         p = k
