@@ -94,3 +94,34 @@ def test_newton_accepts_round_off_floor_on_fine_mesh():
     state = stepper.step(initial_state(model, U0, V0))
     assert state.newton_iterations <= 5
     assert stepper.history[state.newton_iterations, 0] <= 1e-9
+
+
+def test_an_iterate_accepted_without_its_assembly_passes_the_residual_test(model32):
+    """Newton stops at an iterate in the quadratic regime without assembling its residual
+    (``quadratic_stop``, history NaN there); assembled afterwards at the same state and
+    right-hand side, that residual passes the test the stop skipped, and the iterate is
+    converged: one more Newton solve from it moves it by round-off only."""
+    from femmelan.integrators.newton import _assemble, solve_in
+
+    U0, V0 = ModalInitialData(amplitude=2.0).dof_vectors(model32.space)
+    stepper = Newmark().prepare(model32, 0.01)
+    settings, ws = stepper.newton.settings, stepper.newton.workspace
+    state = initial_state(model32, U0, V0)
+    skipped = 0
+    for _ in range(200):
+        state = stepper.step(state)
+        if not np.isnan(stepper.history[state.newton_iterations, 0]):
+            continue
+        skipped += 1
+        U, rhs = state.U.copy(), stepper._rhs.copy()
+        f_ref = max(ws[4], np.linalg.norm(rhs))
+        res, band, b, kc = (np.zeros_like(a) for a in ws[11:15])
+        rnorm = _assemble(U, U, ws[0], ws[1], rhs, ws[2], ws[3], res, band, b, kc, False, ws[17], ws[18], False,
+                          ws[19], ws[9], ws[10]) / f_ref
+        assert rnorm <= settings.tol_residual
+        U_more = U.copy()
+        solve_in(U, U_more, rhs, ws)
+        # converged to round-off (9e-16 m measured), not merely inside the tolerance: an iterate
+        # accepted one Newton step early would move by about the last increment (~1e-9 m)
+        assert np.max(np.abs(U_more - U)) <= 1e-3 * settings.tol_increment
+    assert skipped >= 100  # the stop is the common case (every step here, 200 measured; residuals <= 2e-16)
