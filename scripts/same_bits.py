@@ -4,8 +4,9 @@
     python scripts/same_bits.py dump /tmp/this.npz
     python scripts/same_bits.py compare /tmp/other.npz /tmp/this.npz
 
-``dump`` runs five models (the Tacoma case at N = 64 and 512, a graded mesh of 37
-elements, the driven damped case, the elastic hangers) 120 Newmark steps of 10 ms and
+``dump`` runs six models (the Tacoma case at N = 64 and 512, a graded mesh of 37
+elements, the driven damped case, the same with its load 3 m off the axis (a torque),
+the elastic hangers) 120 Newmark steps of 10 ms and
 saves, at the state reached and at a perturbed one, the residual, band and cable
 gradients of ``assembly.add_nonlinear`` with and without the tangent, the cable energy
 and lengths, the discrete gradient between the two states, and the state itself.
@@ -25,6 +26,7 @@ CASES = {"tacoma64": (None, ["mesh.elements=64"]),
          "graded37": (None, ["mesh.elements=37", "mesh.grading=0.6"]),
          "n512": (None, ["mesh.elements=512"]),
          "driven": ("cases/driven9.toml", ["mesh.elements=48"]),
+         "eccentric": ("cases/driven9.toml", ["mesh.elements=48", "load.0.e=3.0"]),  # the loads' torque
          "elastic": (None, ["mesh.elements=40", "hangers.model='elastic'"])}
 
 
