@@ -122,16 +122,22 @@ def _assemble(U0, U, A, A_tan, rhs, slots, constrained, res, band, b, kc, discre
 
 
 @nb.njit(cache=True, inline="always")
+def _quadratic_regime(inc, inc_prev, tol_inc) -> bool:
+    """Whether the last two increments show Newton's quadratic regime: ``inc <= inc_prev / 10``
+    and the next increment's estimate ``inc³ / inc_prev² <= tol_inc``."""
+    return inc <= 0.1 * inc_prev and inc * inc * inc <= tol_inc * inc_prev * inc_prev
+
+
+@nb.njit(cache=True, inline="always")
 def quadratic_stop(rnorm_before, inc, inc_prev, tol_res, tol_inc) -> bool:
-    """Whether Newton may accept its current iterate without assembling its residual: the
-    iterate before passed the residual test (``rnorm_before = ||R||₂ / f_ref <= tol_res``),
-    the last increment passed the increment test (``inc <= tol_inc``) and both increments
-    show the quadratic regime (``inc <= inc_prev / 10`` and the next increment's estimate
-    ``inc³ / inc_prev² <= tol_inc``).  The iterate is then the one the residual test
-    would accept at the next assembly, which it saves (one residual assembly per step);
-    see :func:`newton_solve` for the margins measured."""
-    return (rnorm_before <= tol_res and inc <= tol_inc and inc <= 0.1 * inc_prev
-            and inc * inc * inc <= tol_inc * inc_prev * inc_prev)
+    """Whether Newton may accept its current iterate (two increments behind it) without
+    assembling its residual: the iterate before passed the residual test
+    (``rnorm_before = ||R||₂ / f_ref <= tol_res``), the last increment passed the increment
+    test (``inc <= tol_inc``) and both show the quadratic regime (:func:`_quadratic_regime`).
+    The iterate is then the one the residual test would accept at the next assembly,
+    which it saves (one residual assembly per step); see :func:`newton_solve` for the
+    margins measured."""
+    return rnorm_before <= tol_res and inc <= tol_inc and _quadratic_regime(inc, inc_prev, tol_inc)
 
 
 @nb.njit(cache=True)
@@ -185,7 +191,7 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
         # after an increment below tolerance convergence is likely: assemble the residual
         # alone first, and the tangent only if the test still fails
         quadratic = (algebraic.size > 0 and not discrete_gradient and math.isfinite(inc_prev)
-                     and inc <= 0.1 * inc_prev and inc * inc * inc <= tol_inc * inc_prev * inc_prev)
+                     and _quadratic_regime(inc, inc_prev, tol_inc))
         likely = inc <= tol_inc or quadratic
         rnorm = _assemble(U0, U, A, A_tan, rhs, slots, constrained, res, band, b, kc, discrete_gradient, U_mid,
                           scratch, not likely, lr_w, algebraic, mass) / f_ref

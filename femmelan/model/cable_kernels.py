@@ -20,7 +20,8 @@ import math
 import numba as nb
 import numpy as np
 
-from .kernels import _T, _W, _deck_fields, _element_tables, _stretch
+from .cable_points import _T, _W, _stretch
+from .kernels import _deck_fields, _element_tables
 
 __all__ = ["free_cable_lengths", "add_free_cable_terms", "free_cable_energy", "add_free_cable_discrete_gradient"]
 

@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from .cable_points import QP_FIELDS, _T, _W, _cable_pass, _stretch  # noqa: F401 (re-exported)
+from .cable_points import QP_FIELDS, _T, _W, _cable_pass
 
 
 class CableGeometry(NamedTuple):
