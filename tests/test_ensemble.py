@@ -63,24 +63,34 @@ def ensemble_of(cases, widths=(4,), min_fill=0.25):
     return members, ens, head
 
 
-def test_batched_kernels_equal_the_scalar_ones():
+#: Rayleigh damping: two more constant low-rank rows in every Newton system (rank 4)
+DAMPED = ("damping.alpha=0.02", "damping.beta=0.002")
+
+
+@pytest.mark.parametrize("damped", [False, True], ids=["undamped", "damped"])
+def test_batched_kernels_equal_the_scalar_ones(damped):
     """Assembly, solve and watch over 5 lanes (large random states, one lane's band
-    indefinite: the LU path) reproduce the scalar kernels bit for bit."""
-    run = FERun(small_case())
+    indefinite: the LU path) reproduce the scalar kernels bit for bit, with the damping's
+    constant low-rank rows (rank 4) too."""
+    run = FERun(small_case(*(DAMPED if damped else ())))
     stepper = run._stepper(0)
-    A, A_tan, slots, cons = (stepper.newton.workspace[i] for i in range(4))
+    ws = stepper.newton.workspace
+    A, A_tan, slots, cons = (ws[i] for i in range(4))
+    rank, rows, lr_w, kc_rows = ws[13].shape[0], ws[13][2:], ws[19], ws[14][2:]
+    assert rank == (4 if damped else 2) and lr_w.size == rank - 2 and (not damped or np.abs(rows).max() > 0)
     rng = np.random.default_rng(3)
     n, kd1, L = run.space.n_dofs, A.shape[1], 5
     U = np.stack([random_state(run.space, rng) for _ in range(L)])
     rhs = rng.standard_normal((L, n)) * 1e6
-    want = [np.zeros((L, n)), np.zeros((L, n, kd1)), np.zeros((L, 2, n)), np.zeros((L, 2)), np.zeros(L)]
+    want = [np.zeros((L, n)), np.zeros((L, n, kd1)), np.zeros((L, rank, n)), np.zeros((L, rank)), np.zeros(L)]
+    want[2][:, 2:], want[3][:, 2:] = rows, kc_rows  # the Newton system's constant rows
     for m in range(L):
         want[4][m] = _assemble(U[m], U[m], A, A_tan, rhs[m], slots, cons, want[0][m], want[1][m], want[2][m],
-                               want[3][m], False, np.zeros(n), np.zeros(n), True, np.zeros(0),
+                               want[3][m], False, np.zeros(n), np.zeros(n), True, lr_w,
                                np.zeros(0, np.int64), run.model.mass_band)
-    got = [np.zeros((n, L)), np.zeros((n, kd1, L)), np.zeros((n, 2, L)), np.zeros((2, L)), np.zeros(L)]
+    got = [np.zeros((n, L)), np.zeros((n, kd1, L)), np.zeros((n, rank, L)), np.zeros((rank, L)), np.zeros(L)]
     batched.batch_cable_terms(np.ascontiguousarray(U.T), A, A_tan, np.ascontiguousarray(rhs.T), slots, cons, *got,
-                              batched.cable_work(slots, L))
+                              batched.cable_work(slots, L), rows, lr_w, kc_rows)
     assert np.array_equal(got[0].T, want[0]) and np.array_equal(np.moveaxis(got[1], 2, 0), want[1])
     assert np.array_equal(np.transpose(got[2], (2, 1, 0)), want[2]) and np.array_equal(got[3].T, want[3])
     assert np.array_equal(got[4], want[4])
@@ -96,9 +106,10 @@ def test_batched_kernels_equal_the_scalar_ones():
     assert not bw[9][2] and bw[9][[0, 1, 3, 4]].all()  # the Cholesky flags
     for m in range(L):
         x = np.zeros(n)
-        factor_solve_lowrank(want[1][m], want[3][m], want[2][m], want[0][m], x, *LinearWorkspace(n, kd1 - 1).as_tuple())
+        factor_solve_lowrank(want[1][m], want[3][m], want[2][m], want[0][m], x,
+                             *LinearWorkspace(n, kd1 - 1, rank).as_tuple())
         mine = R[:, 0, m].copy()
-        for r in range(2):
+        for r in range(rank):
             mine -= z[r, m] * R[:, r + 1, m]
         assert np.array_equal(mine, x), m
 
@@ -166,17 +177,20 @@ def test_compiled_loop_is_the_python_step(scheme, forced):
     assert (D > 0 and W != 0) if forced else (D == W == 0)
 
 
+@pytest.mark.parametrize("damped", [False, True], ids=["undamped", "damped"])
 @pytest.mark.parametrize("scheme", ["newmark", "generalized-alpha", "triple-jump"])
-def test_members_are_their_single_runs(scheme):
+def test_members_are_their_single_runs(scheme, damped):
     """Verdict, max |θ̄_k|, |w̄_k|, onset, steps, Newton iterations and the last state of
     every member equal its single run's, bit for bit; members that fire stop there (stop
-    on) or run on (stop off) while the others continue."""
-    base = small_case(f"time.scheme=\"{scheme}\"", "stability.factor=3", t_end=6.0)
+    on) or run on (stop off) while the others continue.  Damped: the triple jump's
+    sub-steps (one negative) weigh the damping's rows each with its own c_v."""
+    base = small_case(f"time.scheme=\"{scheme}\"", "stability.factor=3", *(DAMPED if damped else ()), t_end=6.0)
     amplitudes = (0.5, 1.5, 4.0, 8.0, 10.0, 3.0)
     cases = [base.with_values(initial={"amplitude": a}, stability={"stop_when_unstable": k % 2 == 0})
              for k, a in enumerate(amplitudes)]
     members, ens, head = ensemble_of(cases)
-    assert not (ens.batched and scheme == "triple-jump")  # lanes one by one for a composition
+    assert ens.batched == (scheme != "triple-jump")  # lanes one by one for a composition
+    assert (head.model.damping_operator is not None) == damped
     assert set(members.status) <= {DONE, STOPPED} and STOPPED in members.status and DONE in members.status
     for k, case in enumerate(cases):
         result, state = single(case)
@@ -222,8 +236,10 @@ def test_a_member_whose_newton_fails_drops_out_and_is_finished_by_the_single_pat
     assert [g["failed"] for g in got] == [False, False, False, True, False] and got[2]["steps"] == 100
 
 
-def test_members_left_when_the_lanes_empty_are_finished_by_the_single_path(caplog):
-    cases = [small_case().with_values(initial={"amplitude": a}) for a in (0.5, 1.0, 6.0, 8.0, 9.0)]
+@pytest.mark.parametrize("damped", [False, True], ids=["undamped", "damped"])
+def test_members_left_when_the_lanes_empty_are_finished_by_the_single_path(caplog, damped):
+    cases = [small_case(*(DAMPED if damped else ())).with_values(initial={"amplitude": a})
+             for a in (0.5, 1.0, 6.0, 8.0, 9.0)]
     with caplog.at_level(logging.INFO, logger="femmelan.studies.runs"):
         got = run_batch(cases, widths=(4,), min_fill=1.0)
     assert "left over when the lanes emptied" in caplog.text

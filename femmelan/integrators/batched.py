@@ -5,16 +5,18 @@ Each function does, per lane, exactly the operations of a scalar kernel in the s
 order (no fastmath, no fused multiply-adds; libm's ``cos``/``sin`` called per lane), so
 that every lane's result is bit-identical to the scalar one:
 
-* :func:`batch_cholesky`, :func:`batch_solve3`, :func:`batch_woodbury`:
-  :func:`femmelan.linalg.factor_solve_lowrank` (banded Cholesky, three right-hand sides,
-  Sherman–Morrison–Woodbury);
+* :func:`batch_cholesky`, :func:`batch_solve`, :func:`batch_woodbury`:
+  :func:`femmelan.linalg.factor_solve_lowrank` (banded Cholesky, the residual and the
+  low-rank rows as right-hand sides, Sherman–Morrison–Woodbury);
 * :func:`batch_cable_terms`: the residual ``A U + F_c(U) − rhs``, the tangent band
   ``A + K_c(U)`` and the cable gradients of :func:`femmelan.integrators.newton._assemble`
   for the plain (not discrete-gradient) form with the cable slot of
-  :func:`femmelan.model.kernels.add_cable_terms`.
+  :func:`femmelan.model.kernels.add_cable_terms`, and the constant low-rank rows of ``A``
+  (Rayleigh damping's rest-tangent part) after the cables' two.
 
-:func:`self_check` compares the batched assembly with the scalar one on given states;
-the ensemble uses the batched assembly only where it agrees bit for bit (a change of the
+The ensemble's self-check (:meth:`Ensemble._self_check <femmelan.integrators.ensemble.Ensemble>`)
+compares the batched assembly with the scalar one on its members' states; it uses the
+batched assembly only where they agree bit for bit (a change of the
 scalar kernels then costs speed, never results).  Layouts: a state ``(n, L)``, a band
 ``(n, kd+1, L)`` (upper storage per lane), low-rank rows ``(n, rank, L)``.
 """
@@ -28,7 +30,7 @@ import numpy as np
 
 from ..linalg import SINGULAR
 
-__all__ = ["batch_cholesky", "batch_solve3", "batch_woodbury", "batch_cable_terms", "self_check"]
+__all__ = ["batch_cholesky", "batch_solve", "batch_woodbury", "batch_cable_terms"]
 
 _W = (0, 1, 4, 5)
 _T = (2, 3, 6, 7)
@@ -70,26 +72,28 @@ def batch_cholesky(c, ok):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def batch_solve3(c, R):
-    """:func:`femmelan.linalg.band_cholesky_solve` with three right-hand sides per lane:
-    ``R`` (n, 3, L) in place, ``c`` from :func:`batch_cholesky`.  Each entry sees the
-    scalar kernel's operations in its order (the backward sums accumulate in ``R``)."""
+def batch_solve(c, R):
+    """:func:`femmelan.linalg.band_cholesky_solve` with the right-hand sides ``R[:, k, :]`` per
+    lane (the residual, then the low-rank rows): ``R`` (n, k, L) in place, ``c`` from
+    :func:`batch_cholesky`.  Each entry sees the scalar kernel's operations in its order
+    (the backward sums accumulate in ``R``)."""
     n, kd1, L = c.shape
     kd = kd1 - 1
+    cols = R.shape[1]
     for j in range(n):
-        for k in range(3):
+        for k in range(cols):
             for m in range(L):
                 R[j, k, m] = R[j, k, m] * c[j, kd, m]
         for l in range(1, min(kd, n - 1 - j) + 1):
-            for k in range(3):
+            for k in range(cols):
                 for m in range(L):
                     R[j + l, k, m] -= c[j + l, kd - l, m] * R[j, k, m]
     for i in range(n - 1, -1, -1):
         for l in range(1, min(kd, n - 1 - i) + 1):
-            for k in range(3):
+            for k in range(cols):
                 for m in range(L):
                     R[i, k, m] -= c[i + l, kd - l, m] * R[i + l, k, m]
-        for k in range(3):
+        for k in range(cols):
             for m in range(L):
                 R[i, k, m] = R[i, k, m] * c[i, kd, m]
 
@@ -321,10 +325,12 @@ def _cable_elements(geo, H, ell, kc, qp, P, gp, gm, res, band, b, kd):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def batch_cable_terms(U, A, A_tan, rhs, slots, constrained, res, band, b, kcw, rnorm, work):
-    """Per lane: ``res = A U + F_c(U) − rhs``, ``band = A_tan + K_c(U)``, the cable gradients
-    ``b`` and weights ``kcw`` (rank, L), the hinged-end constraints, and ``rnorm[m] = ||res||₂``:
-    :func:`femmelan.integrators.newton._assemble` (plain form, with the band) of each lane.
+def batch_cable_terms(U, A, A_tan, rhs, slots, constrained, res, band, b, kcw, rnorm, work, rows, lr_w, kc_rows):
+    """Per lane: ``res = A U + Σᵣ lr_wᵣ rowsᵣ (rowsᵣ · U) + F_c(U) − rhs``, ``band = A_tan + K_c(U)``,
+    the cable gradients ``b[:, :2]`` and weights ``kcw[:2]``, the constant rows ``rows`` (extra, n)
+    after them in ``b`` with their weights ``kc_rows`` in ``kcw``, the hinged-end constraints, and
+    ``rnorm[m] = ||res||₂``: :func:`femmelan.integrators.newton._assemble` (plain form, with the
+    band; ``rows`` its ``b[RANK:]``, ``lr_w`` its ``lr_w``) of each lane.
     ``work`` = (qp (n_el, n_q, 7, L), gp, gm (L,), tmp (3, L)).  Returns nothing."""
     geo, H, ell, k_cable, P, _ = slots[0]
     qp, gp, gm, tmp = work
@@ -343,12 +349,26 @@ def batch_cable_terms(U, A, A_tan, rhs, slots, constrained, res, band, b, kcw, r
             for m in range(L):
                 res[j - d, m] += a * U[j, m]
                 res[j, m] += a * U[j - d, m]
+    c = np.empty(L)
+    for r in range(lr_w.size):  # the constant low-rank part of A U, each lane's sum in dot's order
+        for m in range(L):
+            c[m] = 0.0
+        for i in range(n):
+            a = rows[r, i]
+            for m in range(L):
+                c[m] += a * U[i, m]
+        for m in range(L):
+            c[m] = lr_w[r] * c[m]
+        for i in range(n):
+            a = rows[r, i]
+            for m in range(L):
+                res[i, m] += c[m] * a
     for j in range(n):
         for d in range(kd1):
             a = A_tan[j, d]
             for m in range(L):
                 band[j, d, m] = a
-    for i in range(kcw.shape[0]):
+    for i in range(2):
         for m in range(L):
             kcw[i, m] = k_cable
     if H != 0.0 or k_cable != 0.0:
@@ -356,6 +376,13 @@ def batch_cable_terms(U, A, A_tan, rhs, slots, constrained, res, band, b, kcw, r
         _cable_elements(geo, H, ell, k_cable, qp, P, gp, gm, res, band, b, kd)
     else:
         b[:, :, :] = 0.0
+    for r in range(rows.shape[0]):
+        for m in range(L):
+            kcw[2 + r, m] = kc_rows[r]
+        for i in range(n):
+            a = rows[r, i]
+            for m in range(L):
+                b[i, 2 + r, m] = a
     for i in constrained:  # apply_constraints
         for m in range(L):
             res[i, m] = 0.0

@@ -27,7 +27,11 @@ A member whose Newton fails keeps the state of its last completed step (status
 remain to fill the lanes (status :data:`RUNNING`).  The caller finishes both with the
 single run's path (:mod:`femmelan.runners.fe`: the failure recovery redoes the failed
 step exactly as the single run does).  Only schemes with a compiled loop
-(:func:`~femmelan.integrators.loop.compiled`) and models whose loads are constant run here.
+(:func:`~femmelan.integrators.loop.compiled`) and models whose loads are constant run here,
+damped or not (Rayleigh damping: the known part of its force on the right-hand side,
+:func:`~femmelan.integrators.forcing.subtract_known_damping`, its band in the Newton matrix
+and its two rest-tangent rows as low-rank rows 2, 3 beside the cables' two, as in the
+single run; the energy it dissipates is not recorded: a run's summary has none).
 """
 
 from __future__ import annotations
@@ -146,34 +150,42 @@ class Ensemble:
             raise TypeError(f"no ensemble for {type(stepper).__name__}: it has no compiled loop")
         inner = stepper.steppers[0] if hasattr(stepper, "steppers") else stepper
         model, first = inner.model, inner.newton
-        if not model.constant_loads or model.damping_operator is not None:
-            raise TypeError("no ensemble for a model whose loads vary in time or that is damped")
+        if not model.constant_loads:
+            raise TypeError("no ensemble for a model whose loads vary in time")
         if first._algebraic.size:
             raise TypeError("no ensemble for a model with massless DOFs (elastic hangers)")
-        kind, params, workspaces, stages, stage_dt, _ = loop.chunk_data(stepper)
+        kind, params, workspaces, stages, stage_dt, fc = loop.chunk_data(stepper)
         st = first.settings
         self.dt, self.n_steps = float(stepper.dt), int(n_steps)
         self.widths, self.min_fill = tuple(sorted({int(w) for w in widths if w > 0}, reverse=True)), float(min_fill)
         self.P_theta, self.P_w, self.horizon = np.ascontiguousarray(P_theta), np.ascontiguousarray(P_w), float(horizon)
         rows_theta, Pt_theta, rows_w, Pt_w, acc = watch_table(self.P_theta, self.P_w)
+        # the Newton systems' constant low-rank rows (damping; none: zero rows) after the cables'
+        # RANK, their weights in the residual (lr_w) and the tangent (kc) per distinct stage
+        rank = workspaces[0][13].shape[0]
+        self._rows = np.ascontiguousarray(workspaces[0][13][assembly.RANK:])
+        lr_w = np.ascontiguousarray(np.stack([ws[19] for ws in workspaces]).reshape(len(workspaces), rank - assembly.RANK))
+        kc_rows = np.ascontiguousarray(np.stack([ws[14][assembly.RANK:] for ws in workspaces]))
         self._shared = (kind, params, np.stack([ws[0] for ws in workspaces]), np.stack([ws[1] for ws in workspaces]),
                         stages, stage_dt, model.mass_band, model.stiffness_band, model.external_force(0.0),
                         model.space.constrained.astype(np.int64), model.slots, float(model.force_scale),
                         float(st.tol_residual), float(st.tol_increment), int(st.max_iterations),
                         bool(first.discrete_gradient), self.dt, self.n_steps, Pt_theta, Pt_w, self.horizon, acc,
-                        np.zeros(0), int(sample_every), int(output_every), np.zeros(0, np.int64), rows_theta, rows_w)
+                        lr_w, int(sample_every), int(output_every), np.zeros(0, np.int64), rows_theta, rows_w,
+                        self._rows, kc_rows, fc)
         # a member completes a step in two passes at the least: calls of at most twice the
         # smallest distance of two sampled steps (their gcd) keep at most one sample per member
         self._max_ticks = 2 * math.gcd(max(int(sample_every), 0), max(int(output_every), 0))
-        self._n, self._kd1 = model.space.n_dofs, first.A.shape[1]
+        self._n, self._kd1, self._rank = model.space.n_dofs, first.A.shape[1], rank
         self._plain = stages.size == 1 and not first.discrete_gradient and _cables_only(model.slots)
         self.batched = False  # decided by the self-check on the first run's states
 
     def _buffers(self, L: int):
-        n, kd1, rank = self._n, self._kd1, assembly.RANK
+        n, kd1, rank = self._n, self._kd1, self._rank
+        b = np.zeros((L, rank, n))
+        b[:, assembly.RANK:] = self._rows  # constant: the lanes' assemblies write the cables' rows only
         lw = (np.full(L, -1, np.int64), np.zeros(L, np.int64), np.zeros(L, np.int64), np.zeros(L, np.int64),
-              np.zeros((L, 4)), np.zeros((L, ROWS, n)), np.zeros((L, n, kd1)), np.zeros((L, rank, n)),
-              np.zeros((L, rank)))
+              np.zeros((L, 4)), np.zeros((L, ROWS, n)), np.zeros((L, n, kd1)), b, np.zeros((L, rank)))
         lin = LinearWorkspace(n, kd1 - 1, rank)
         bw = (np.zeros((n, L)), np.zeros((n, L)), np.zeros((n, L)), np.zeros((n, kd1, L)), np.zeros((n, rank, L)),
               np.zeros((rank, L)), np.zeros(L), np.zeros((n, kd1, L)), np.zeros((n, rank + 1, L)),
@@ -191,16 +203,19 @@ class Ensemble:
         U = members.U[:16]
         L, n = U.shape
         rhs = np.ascontiguousarray(np.roll(U, 1, axis=0) * 1e3 + members.V[:16])  # any right-hand side
-        want = [np.zeros((L, n)), np.zeros((L, n, self._kd1)), np.zeros((L, assembly.RANK, n)),
-                np.zeros((L, assembly.RANK)), np.zeros(L)]
+        rank, lr_w, kc_rows = self._rank, sh[22][0], sh[29][0]
+        want = [np.zeros((L, n)), np.zeros((L, n, self._kd1)), np.zeros((L, rank, n)), np.zeros((L, rank)),
+                np.zeros(L)]
+        want[2][:, assembly.RANK:] = self._rows  # as the Newton system holds them (see _buffers)
+        want[3][:, assembly.RANK:] = kc_rows
         for m in range(L):
             want[4][m] = _assemble(U[m], U[m], A, A_tan, rhs[m], slots, constrained, want[0][m], want[1][m],
-                                   want[2][m], want[3][m], False, np.zeros(n), np.zeros(n), True, np.zeros(0),
+                                   want[2][m], want[3][m], False, np.zeros(n), np.zeros(n), True, lr_w,
                                    np.zeros(0, np.int64), np.zeros((0, 0)))
-        got = [np.zeros((n, L)), np.zeros((n, self._kd1, L)), np.zeros((n, assembly.RANK, L)),
-               np.zeros((assembly.RANK, L)), np.zeros(L)]
+        got = [np.zeros((n, L)), np.zeros((n, self._kd1, L)), np.zeros((n, rank, L)), np.zeros((rank, L)),
+               np.zeros(L)]
         batched.batch_cable_terms(np.ascontiguousarray(U.T), A, A_tan, np.ascontiguousarray(rhs.T), slots,
-                                  constrained, *got, batched.cable_work(slots, L))
+                                  constrained, *got, batched.cable_work(slots, L), self._rows, lr_w, kc_rows)
         same = (np.array_equal(got[0].T, want[0]) and np.array_equal(np.transpose(got[1], (2, 0, 1)), want[1])
                 and np.array_equal(np.transpose(got[2], (2, 1, 0)), want[2]) and np.array_equal(got[3].T, want[3])
                 and np.array_equal(got[4], want[4]))

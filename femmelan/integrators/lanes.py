@@ -20,7 +20,8 @@ import math
 import numba as nb
 
 from ..linalg import SINGULAR, _band_solve, dot
-from . import batched, loop
+from ..model.assembly import RANK
+from . import batched, forcing, loop
 from .newton import CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble, quadratic_stop
 from .watch import watch_rows
 
@@ -35,14 +36,20 @@ ROWS = 11
 
 @nb.njit(cache=True)
 def _begin(ln, sh, lw):
-    """Predictor of the lane's current stage, and Newton's start (``f_ref``, no increment yet)."""
-    kind, params, stages, stage_dt, mass, stiffness, load, constrained, force_scale = \
-        sh[0], sh[1], sh[4], sh[5], sh[6], sh[7], sh[8], sh[9], sh[11]
-    stage, it, fl, work = lw[1], lw[2], lw[4], lw[5]
+    """Predictor of the lane's current stage with the known part of its damping force (as
+    :func:`~femmelan.integrators.loop._stage` makes them), the stage's weights of the constant
+    low-rank rows, and Newton's start (``f_ref``, no increment yet)."""
+    kind, params, stages, stage_dt, mass, stiffness, load, constrained, force_scale, kc_rows, fc = \
+        sh[0], sh[1], sh[4], sh[5], sh[6], sh[7], sh[8], sh[9], sh[11], sh[29], sh[30]
+    stage, it, fl, work, kc = lw[1], lw[2], lw[4], lw[5], lw[8]
     w = work[ln]
     j = stages[stage[ln]]
-    loop.predict(kind, params[j], stage_dt[stage[ln]], w[_U0], w[_V0], w[_A0], w[_U1], w[_V1], w[_UP], w[_RHS],
-                 mass, stiffness, load, constrained)
+    h = stage_dt[stage[ln]]
+    loop.predict(kind, params[j], h, w[_U0], w[_V0], w[_A0], w[_U1], w[_V1], w[_UP], w[_RHS], mass, stiffness, load,
+                 constrained)
+    forcing.subtract_known_damping(kind, params[j], h, fc, w[_U0], w[_V0], w[_A0], w[_UP], w[_RHS])
+    for r in range(kc_rows.shape[1]):
+        kc[ln, RANK + r] = kc_rows[j, r]
     fl[ln, 0] = max(force_scale, math.sqrt(dot(w[_RHS], w[_RHS])))
     fl[ln, 1] = math.inf
     fl[ln, 2] = math.inf
@@ -187,12 +194,12 @@ def _assemble_lane(ln, mb, sh, lw, bw) -> bool:
     w = work[ln]
     likely = fl[ln, 1] <= tol_inc
     rnorm = _assemble(w[_U0], w[_U1], As[j], A_tans[j], w[_RHS], slots, constrained, w[_RES], band[ln], b[ln],
-                      kc[ln], dg, w[_MID], w[_SCR], not likely, sh[22], sh[25], sh[6])
+                      kc[ln], dg, w[_MID], w[_SCR], not likely, sh[22][j], sh[25], sh[6])
     if not _check(ln, rnorm, mb, sh, lw):
         return False
     if likely:
         _assemble(w[_U0], w[_U1], As[j], A_tans[j], w[_RHS], slots, constrained, w[_RES], band[ln], b[ln], kc[ln],
-                  dg, w[_MID], w[_SCR], True, sh[22], sh[25], sh[6])
+                  dg, w[_MID], w[_SCR], True, sh[22][j], sh[25], sh[6])
     scale = -2.0 if dg else -1.0
     res, bl, bb = w[_RES], band[ln], b[ln]
     n, kd1 = bl.shape
@@ -220,7 +227,8 @@ def _assemble_batched(mb, sh, lw, bw, need) -> None:
             busy = member[m] >= 0
             Ut[i, m] = work[m, _U1, i] if busy else 0.0
             rhst[i, m] = work[m, _RHS, i] if busy else 0.0
-    batched.batch_cable_terms(Ut, sh[2][0], sh[3][0], rhst, sh[10], sh[9], res_t, band_s, Bt, kcw, rnorm, cw)
+    batched.batch_cable_terms(Ut, sh[2][0], sh[3][0], rhst, sh[10], sh[9], res_t, band_s, Bt, kcw, rnorm, cw, sh[28],
+                              sh[22][0], sh[29][0])
     for ln in range(L):
         need[ln] = member[ln] >= 0 and _check(ln, rnorm[ln], mb, sh, lw)
         if need[ln]:
@@ -254,7 +262,7 @@ def _solve(need, bw) -> None:
                 for i in range(rank):
                     Bt[j, i, m] = 0.0
     batched.batch_cholesky(chol, ok)
-    batched.batch_solve3(chol, R)
+    batched.batch_solve(chol, R)
     for m in range(L):
         status[m] = 0
         if need[m] and not ok[m]:  # not positive definite: the scalar path's LU, lane by lane

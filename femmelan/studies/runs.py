@@ -209,8 +209,7 @@ def plan_batches(cases: Sequence[Case], workers: int) -> list[list[int]]:
 def _ensemble_ready(run, stepper) -> bool:
     """Whether the ensemble runs this model and scheme exactly as the single run does."""
     massless = getattr(run.model, "massless_dofs", None)
-    return (loop.compiled(stepper) and run.model.constant_loads and run.model.damping_operator is None
-            and (massless is None or np.size(massless) == 0))
+    return loop.compiled(stepper) and run.model.constant_loads and (massless is None or np.size(massless) == 0)
 
 
 def run_batch(cases: Sequence[Case], widths: tuple = WIDTHS, min_fill: float = MIN_FILL) -> list[dict[str, Any]]:
