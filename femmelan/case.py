@@ -50,6 +50,7 @@ class TimeSettings:
     tol_residual: float = 1e-9
     tol_increment: float = 1e-8
     max_iterations: int = 25
+    reuse_factor: bool = True
     min_dt: float = 0.0
 
     @property
@@ -115,6 +116,9 @@ REFERENCE: dict[str, tuple[type, dict[str, tuple[str, str]]]] = {
         "tol_residual": ("-", "Newton tolerance on ||R||_2 relative to max(||dead load||, ||step right-hand side||)"),
         "tol_increment": ("m, rad", "Newton tolerance on the increment's max norm"),
         "max_iterations": ("-", "Newton iteration limit per step (1 to 1000)"),
+        "reuse_factor": ("-", ("Newton: iterations after a step's first solve with the band factorization of the "
+                               "iteration before while the increments shrink tenfold (false: a new tangent every "
+                               "iteration; results differ at round-off)")),
         "min_dt": ("s", ("smallest step of the failure recovery: a step Newton cannot complete is retried as two "
                          "half steps, recursively, down to min_dt (0: dt/64; >= dt: no retry)")),
     }),

@@ -21,7 +21,7 @@ from numba.extending import get_cython_function_address
 
 from .banded import band_cholesky, band_cholesky_solve, band_matvec_add
 
-__all__ = ["BandedLowRank", "LinAlgFailure", "factor_solve_lowrank", "LinearWorkspace", "band_matvec_add",
+__all__ = ["BandedLowRank", "LinAlgFailure", "factor_solve_lowrank", "solve_lowrank_factored", "LinearWorkspace", "band_matvec_add",
            "band_cholesky", "band_cholesky_solve"]
 
 def _lapack(name: str, n_args: int):
@@ -132,20 +132,21 @@ def _capacitance_2(b, rhs, kc, small):
     small[1, 2] = kc[1] * a12
 
 
-@nb.njit(cache=True)
-def factor_solve_lowrank(band, kc, b, r, x, chol, lu, ipiv, rhs, rhs_t, ints, chars, small, pivot_row):
-    """``x = (B + Σᵢ kcᵢ bᵢ bᵢᵀ)⁻¹ r`` by one banded factorization and Woodbury; returns a status.
-
-    ``kc`` holds the m weights of the rows of ``b``."""
+@nb.njit(cache=True, inline="always")
+def _lowrank_rhs(b, r, rhs):
+    """The right-hand sides ``[r, b₁ … b_m]`` side by side (one row per DOF)."""
     m, n = b.shape
     for j in range(n):
         rhs[j, 0] = r[j]
         for i in range(m):
             rhs[j, i + 1] = b[i, j]
-    status = _band_solve(band, chol, lu, ipiv, rhs, rhs_t, ints, chars, pivot_row)
-    if status == SINGULAR:
-        return status
-    # capacitance system (I + diag(kc) b Y) z = diag(kc) b y0, Y = rhs[:, 1:]
+
+
+@nb.njit(cache=True, inline="always")
+def _woodbury(kc, b, x, rhs, small):
+    """From ``rhs = B⁻¹ [r, b₁ … b_m]``: ``x = y₀ − Y z`` with the capacitance system
+    ``(I + diag(kc) b Y) z = diag(kc) b y₀``; returns OK or SINGULAR (the capacitance)."""
+    m, n = b.shape
     if m == 2:
         _capacitance_2(b, rhs, kc, small)
     else:
@@ -180,7 +181,33 @@ def factor_solve_lowrank(band, kc, b, r, x, chol, lu, ipiv, rhs, rhs_t, ints, ch
         for i in range(m):
             acc -= small[i, m] * rhs[j, i + 1]
         x[j] = acc
+    return OK
+
+
+@nb.njit(cache=True)
+def factor_solve_lowrank(band, kc, b, r, x, chol, lu, ipiv, rhs, rhs_t, ints, chars, small, pivot_row):
+    """``x = (B + Σᵢ kcᵢ bᵢ bᵢᵀ)⁻¹ r`` by one banded factorization and Woodbury; returns a status:
+    OK (``chol`` then holds B's Cholesky factor, for :func:`solve_lowrank_factored`),
+    NOT_POSITIVE_DEFINITE (solved by LU) or SINGULAR.
+
+    ``kc`` holds the m weights of the rows of ``b``."""
+    _lowrank_rhs(b, r, rhs)
+    status = _band_solve(band, chol, lu, ipiv, rhs, rhs_t, ints, chars, pivot_row)
+    if status == SINGULAR:
+        return status
+    if _woodbury(kc, b, x, rhs, small) == SINGULAR:
+        return SINGULAR
     return status
+
+
+@nb.njit(cache=True)
+def solve_lowrank_factored(chol, kc, b, r, x, rhs, small):
+    """``x = (B + Σᵢ kcᵢ bᵢ bᵢᵀ)⁻¹ r`` with ``chol`` the Cholesky factor of a band ``B`` that
+    :func:`factor_solve_lowrank` left (status OK), for new ``b``, ``kc`` and ``r``: the
+    substitutions and Woodbury without a factorization; returns OK or SINGULAR."""
+    _lowrank_rhs(b, r, rhs)
+    band_cholesky_solve(chol, rhs)
+    return _woodbury(kc, b, x, rhs, small)
 
 
 class BandedLowRank:

@@ -1,7 +1,7 @@
 """Benchmark of the FE core: cost per Newton iteration against N, whole runs, output cost.
 
     python scripts/bench.py [--repeats 5] [--quick] [--processes] [--steps-only] [--hangers] [--runs] [--kernels] [--writer]
-                               [--step-parts]
+                               [--step-parts] [--batch]
 
 ``--runs``: the tables of the README's speed paragraph in one run: whole ``femmelan run``
 processes with the default output against none and against a bare compiled loop of the
@@ -34,6 +34,8 @@ nonlinear assembly and its hanger part, and the whole iteration.
 broken down, each piece timed in a compiled loop: the step with and without the validity
 monitor's sampling, its stage, Newton, one plain iteration, the criterion's watch (and the
 plain watch over every DOF that it replaced), one validity check.
+
+``--batch``: the batch throughput of ``--runs`` alone, with a damped row (ζ = 0.5 %).
 """
 
 from __future__ import annotations
@@ -259,16 +261,18 @@ def in_run_iteration_costs(repeats: int) -> None:
               f"{b * 1e6:8.3f}us {a / b:6.2f}")
 
 
-def batch_throughput(repeats: int, members: int = 32) -> None:
+def batch_throughput(repeats: int, members: int = 32, damped: bool = True) -> None:
     """Run-seconds per core-second of ``members`` stable threshold runs (mode 9, 0.25 … 1.5 m;
-    10 s at N = 64, 4 s at N = 128) one at a time (``run_summary``) and as ensembles of B lanes
+    10 s at N = 64, 4 s at N = 128, and with ``damped`` 10 s at N = 64 with ζ = 0.5 %,
+    ``DAMPING``) one at a time (``run_summary``) and as ensembles of B lanes
     (:func:`femmelan.studies.runs.run_batch`; B = 1 is the ensemble machinery on one lane),
     the variants interleaved; CPU time of this process (single-threaded)."""
     from femmelan.studies.runs import run_batch, run_summary
 
     print(f"batch throughput, {members} stable runs (run-seconds per core-second, median of {repeats})")
-    for elements, dt, t_end in ((64, 0.005, 10.0), (128, 0.0025, 4.0)):
-        base = load_case(None, [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}"])
+    rows = [(64, 0.005, 10.0, []), (128, 0.0025, 4.0, [])] + ([(64, 0.005, 10.0, DAMPING)] if damped else [])
+    for elements, dt, t_end, extra in rows:
+        base = load_case(None, [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}", *extra])
         cases = [base.with_values(initial={"amplitude": float(a)}) for a in np.linspace(0.25, 1.5, members)]
         variants = {"one at a time": lambda: [run_summary(c) for c in cases]}
         for B in (1, 4, 8, 16, 32):
@@ -282,7 +286,7 @@ def batch_throughput(repeats: int, members: int = 32) -> None:
                 out = fn()
                 rates[name].append(sum(o["t_final"] for o in out) / (time.process_time() - c0))
         one, b1 = statistics.median(rates["one at a time"]), statistics.median(rates["B = 1"])
-        print(f"N = {elements}, dt = {dt:g} s, {t_end:g} s runs: " + "; ".join(
+        print(f"N = {elements}, dt = {dt:g} s, {t_end:g} s runs{', damped' if extra else ''}: " + "; ".join(
             f"{name} {statistics.median(v):.1f} ({statistics.median(v) / one:.2f}x, {statistics.median(v) / b1:.2f}x B=1)"
             for name, v in rates.items()))
 
@@ -640,13 +644,14 @@ def main():
     parser.add_argument("--writer", action="store_true",
                         help="only the writer's background thread against blocks written in the run's thread")
     parser.add_argument("--step-parts", action="store_true", help="only one step of the compiled loop, broken down")
+    parser.add_argument("--batch", action="store_true", help="only the batch throughput (undamped and damped)")
     args = parser.parse_args()
     r = args.repeats
     only = {"step_parts": [lambda: step_parts(max(r, 15))], "writer": [lambda: writer_cost(r)],
             "kernels": [lambda: kernel_costs(max(r, 15))], "hangers": [lambda: hanger_costs(r)],
             "runs": [lambda: output_cost(r), lambda: in_run_iteration_costs(r), lambda: batch_throughput(r),
                      lambda: modal_run(r)],
-            "processes": [lambda: output_cost(r)], "steps_only": [lambda: step_cost_table(r)]}
+            "batch": [lambda: batch_throughput(r)], "processes": [lambda: output_cost(r)], "steps_only": [lambda: step_cost_table(r)]}
     for flag, tables in only.items():  # a table-selecting flag: those tables alone
         if getattr(args, flag):
             for table in tables:

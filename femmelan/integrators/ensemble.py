@@ -172,7 +172,7 @@ class Ensemble:
                         float(st.tol_residual), float(st.tol_increment), int(st.max_iterations),
                         bool(first.discrete_gradient), self.dt, self.n_steps, Pt_theta, Pt_w, self.horizon, acc,
                         lr_w, int(sample_every), int(output_every), np.zeros(0, np.int64), rows_theta, rows_w,
-                        self._rows, kc_rows, fc)
+                        self._rows, kc_rows, fc, bool(st.reuse_factor))
         # a member completes a step in two passes at the least: calls of at most twice the
         # smallest distance of two sampled steps (their gcd) keep at most one sample per member
         self._max_ticks = 2 * math.gcd(max(int(sample_every), 0), max(int(output_every), 0))
@@ -185,14 +185,14 @@ class Ensemble:
         b = np.zeros((L, rank, n))
         b[:, assembly.RANK:] = self._rows  # constant: the lanes' assemblies write the cables' rows only
         lw = (np.full(L, -1, np.int64), np.zeros(L, np.int64), np.zeros(L, np.int64), np.zeros(L, np.int64),
-              np.zeros((L, 4)), np.zeros((L, ROWS, n)), np.zeros((L, n, kd1)), b, np.zeros((L, rank)))
+              np.zeros((L, 5)), np.zeros((L, ROWS, n)), np.zeros((L, n, kd1)), b, np.zeros((L, rank)))
         lin = LinearWorkspace(n, kd1 - 1, rank)
         bw = (np.zeros((n, L)), np.zeros((n, L)), np.zeros((n, L)), np.zeros((n, kd1, L)), np.zeros((n, rank, L)),
               np.zeros((rank, L)), np.zeros(L), np.zeros((n, kd1, L)), np.zeros((n, rank + 1, L)),
               np.zeros(L, np.bool_), np.zeros((rank, rank + 1, L)), np.zeros((rank, rank + 1)), np.zeros((rank, L)),
               np.zeros(L, np.int64), (lin.chol, lin.lu, lin.ipiv, lin.rhs_t, lin.ints, lin.chars, lin.pivot_row),
               np.zeros((n, rank + 1)), batched.cable_work(self._shared[10], L), np.zeros((n, kd1)),
-              np.zeros(L, np.bool_))
+              np.zeros(L, np.bool_), np.zeros(L, np.bool_), np.zeros((n, kd1, L)))
         return lw, bw
 
     def _self_check(self, members: Members) -> bool:

@@ -82,7 +82,7 @@ def solve_equilibrium(model, settings: NewtonSettings | None = None, *, incremen
     ``increments``: the initial number of equal load increments; ``U_start``: the
     equilibrium at factor 0 (default: the rest state).  Raises :class:`EquilibriumError`.
     """
-    settings = settings or NewtonSettings(max_iterations=30)
+    settings = settings or NewtonSettings(max_iterations=30, reuse_factor=False)  # from far: full Newton
     if not (isinstance(increments, int) and increments >= 1):
         raise ValueError(f"increments = {increments!r} is not allowed: must be an integer >= 1")
     n = model.space.n_dofs

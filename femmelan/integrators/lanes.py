@@ -22,7 +22,7 @@ import numba as nb
 from ..linalg import SINGULAR, _band_solve, dot
 from ..model.assembly import RANK
 from . import batched, forcing, loop
-from .newton import CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble, quadratic_stop
+from .newton import CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble, quadratic_stop, reuses_factor
 from .watch import watch_rows
 
 __all__ = ["run_lanes", "RUNNING", "DONE", "STOPPED", "FAILED", "ROWS"]
@@ -54,6 +54,7 @@ def _begin(ln, sh, lw):
     fl[ln, 1] = math.inf
     fl[ln, 2] = math.inf
     fl[ln, 3] = math.inf
+    fl[ln, 4] = 0.0  # no factor of this stage yet
     it[ln] = 0
 
 
@@ -183,6 +184,15 @@ def _check(ln, rnorm, mb, sh, lw) -> bool:
 
 
 @nb.njit(cache=True)
+def _reuses(ln, sh, lw) -> bool:
+    """Whether the lane's next solve reuses its band factorization, as
+    :func:`~femmelan.integrators.newton.newton_solve` decides (``reuse_factor``, the plain form:
+    :func:`~femmelan.integrators.newton.reuses_factor`)."""
+    fl = lw[4]
+    return sh[31] and not sh[15] and reuses_factor(fl[ln, 4] != 0.0, fl[ln, 1], fl[ln, 2])
+
+
+@nb.njit(cache=True)
 def _assemble_lane(ln, mb, sh, lw, bw) -> bool:
     """Lane ``ln``'s assembly with the scalar kernels (:func:`~femmelan.integrators.newton._assemble`:
     the residual alone when convergence is likely, then the tangent if it is not) and its
@@ -193,11 +203,13 @@ def _assemble_lane(ln, mb, sh, lw, bw) -> bool:
     j = stages[stage[ln]]
     w = work[ln]
     likely = fl[ln, 1] <= tol_inc
+    reuse = _reuses(ln, sh, lw)
+    bw[19][ln] = reuse
     rnorm = _assemble(w[_U0], w[_U1], As[j], A_tans[j], w[_RHS], slots, constrained, w[_RES], band[ln], b[ln],
-                      kc[ln], dg, w[_MID], w[_SCR], not likely, sh[22][j], sh[25], sh[6])
+                      kc[ln], dg, w[_MID], w[_SCR], not (likely or reuse), sh[22][j], sh[25], sh[6])
     if not _check(ln, rnorm, mb, sh, lw):
         return False
-    if likely:
+    if likely and not reuse:
         _assemble(w[_U0], w[_U1], As[j], A_tans[j], w[_RHS], slots, constrained, w[_RES], band[ln], b[ln], kc[ln],
                   dg, w[_MID], w[_SCR], True, sh[22][j], sh[25], sh[6])
     scale = -2.0 if dg else -1.0
@@ -230,6 +242,7 @@ def _assemble_batched(mb, sh, lw, bw, need) -> None:
     batched.batch_cable_terms(Ut, sh[2][0], sh[3][0], rhst, sh[10], sh[9], res_t, band_s, Bt, kcw, rnorm, cw, sh[28],
                               sh[22][0], sh[29][0])
     for ln in range(L):
+        bw[19][ln] = member[ln] >= 0 and _reuses(ln, sh, lw)  # before the tests: a converged lane moves on
         need[ln] = member[ln] >= 0 and _check(ln, rnorm[ln], mb, sh, lw)
         if need[ln]:
             for i in range(n):
@@ -238,11 +251,13 @@ def _assemble_batched(mb, sh, lw, bw, need) -> None:
 
 @nb.njit(cache=True)
 def _solve(need, bw) -> None:
-    """The Newton systems of the lanes with ``need`` (each as :func:`femmelan.linalg.factor_solve_lowrank`),
-    lanes innermost; lane m's increment is then ``R[:, 0, m] − Σᵢ z[i, m] R[:, i + 1, m]``."""
+    """The Newton systems of the lanes with ``need`` (each as :func:`femmelan.linalg.factor_solve_lowrank`,
+    or with ``reuse`` its band's factorization of the last solve, as :func:`femmelan.linalg.solve_lowrank_factored`),
+    lanes innermost; lane m's increment is then ``R[:, 0, m] − Σᵢ z[i, m] R[:, i + 1, m]``.  ``ok[m]``: the
+    lane's factor is a Cholesky one (reusable)."""
     res_t, band_s, Bt, kcw = bw[2], bw[3], bw[4], bw[5]
-    chol, R, ok, acc, small, z, status, lu_work, rhs1, band1 = \
-        bw[7], bw[8], bw[9], bw[10], bw[11], bw[12], bw[13], bw[14], bw[15], bw[17]
+    chol, R, ok, acc, small, z, status, lu_work, rhs1, band1, reuse, kept = \
+        bw[7], bw[8], bw[9], bw[10], bw[11], bw[12], bw[13], bw[14], bw[15], bw[17], bw[19], bw[20]
     n, kd1, L = chol.shape
     kd = kd1 - 1
     rank = Bt.shape[1]
@@ -250,7 +265,10 @@ def _solve(need, bw) -> None:
         for m in range(L):
             if need[m]:
                 for d in range(kd1):
-                    chol[j, d, m] = band_s[j, d, m]
+                    if reuse[m]:  # its factor survives the batched factorization here
+                        kept[j, d, m] = chol[j, d, m]
+                    else:
+                        chol[j, d, m] = band_s[j, d, m]
                 R[j, 0, m] = res_t[j, m]
                 for i in range(rank):
                     R[j, i + 1, m] = Bt[j, i, m]
@@ -262,6 +280,12 @@ def _solve(need, bw) -> None:
                 for i in range(rank):
                     Bt[j, i, m] = 0.0
     batched.batch_cholesky(chol, ok)
+    for m in range(L):
+        if need[m] and reuse[m]:
+            ok[m] = True
+            for j in range(n):
+                for d in range(kd1):
+                    chol[j, d, m] = kept[j, d, m]
     batched.batch_solve(chol, R)
     for m in range(L):
         status[m] = 0
@@ -288,7 +312,7 @@ def run_lanes(ticks, mb, sh, lw, bw, use_batched, shrink_below):
     ticks are used up, or when the queue is empty and fewer than ``shrink_below`` lanes
     are busy (the caller then continues with fewer lanes)."""
     member, it, fl, work = lw[0], lw[2], lw[4], lw[5]
-    R, z, status, need = bw[8], bw[12], bw[13], bw[18]
+    R, ok, z, status, need = bw[8], bw[9], bw[12], bw[13], bw[18]
     status_m, queue = mb[4], mb[12]
     L = member.size
     n = work.shape[2]
@@ -315,6 +339,7 @@ def run_lanes(ticks, mb, sh, lw, bw, use_batched, shrink_below):
             if status[ln] == SINGULAR:
                 _leave(ln, mb, lw, FAILED, SINGULAR_TANGENT)
                 continue
+            fl[ln, 4] = 1.0 if ok[ln] and not bw[19][ln] else 0.0  # a new Cholesky factor (one reuse each)
             U1 = work[ln, _U1]
             inc = 0.0
             for i in range(n):

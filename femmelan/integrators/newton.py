@@ -15,7 +15,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ..linalg import SINGULAR, band_matvec_add, dot, factor_solve_lowrank
+from ..linalg import OK, SINGULAR, band_matvec_add, dot, factor_solve_lowrank, solve_lowrank_factored
 from ..model import assembly
 
 CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT = 0, 1, 2, 3
@@ -140,10 +140,23 @@ def quadratic_stop(rnorm_before, inc, inc_prev, tol_res, tol_inc) -> bool:
     return rnorm_before <= tol_res and inc <= tol_inc and _quadratic_regime(inc, inc_prev, tol_inc)
 
 
+@nb.njit(cache=True, inline="always")
+def reuses_factor(factored, inc, inc_prev) -> bool:
+    """Whether Newton's next iteration solves with the factorization of the band of the one
+    before instead of a new tangent band (a chord step on the band; the rank-two cable part
+    is assembled with the residual): the iteration before factored a new band by Cholesky
+    (``factored``; one chord step per factorization, Shamanskii's method: third order per
+    factorization, so that hard steps take no more iterations than with full Newton) and its
+    increment shrank tenfold (after the first, always).  Measured on the Tacoma case
+    (N = 64, dt = 5 ms): the first increment ~4e-5 m, the second (~2e-12 m) as with full
+    Newton to three digits, whose accepted iterate it matches to round-off of the state."""
+    return factored and inc <= 0.1 * inc_prev
+
+
 @nb.njit(cache=True)
 def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res, tol_inc, max_iter,
                  discrete_gradient, algebraic, mass, res, band, b, kc, dU, history, U_mid, scratch, lr_w,
-                 chol, lu, ipiv, rhs3, rhs_t, ints, chars, small, pivot_row):
+                 chol, lu, ipiv, rhs3, rhs_t, ints, chars, small, pivot_row, reuse_factor):
     """Newton's method in place on ``U``; returns ``(status, iterations)``.
 
     ``U0`` (the previous state) and ``A_tan`` serve the discrete-gradient form, see
@@ -176,6 +189,9 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
     tolerance; at N = 512, dt = 10 ms (3 000 steps) the same, at most 1.5e-4 × (the other
     quarter of the steps, whose first iterate's residual was above the tolerance, still
     assemble it).
+    With ``reuse_factor`` (the same models) an iteration after the first solves with the band
+    factorization of the iteration before (:func:`reuses_factor`): its assembly is the
+    residual's (the cables' rank-two part comes fresh with it), not the tangent band's.
     ``history[k] = (||R_k||₂ / f_ref, ||ΔU_k||_∞)`` (an accepted iterate's residual: NaN).
     """
     f_ref = max(force_scale, math.sqrt(dot(rhs, rhs)))
@@ -183,6 +199,7 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
     inc_prev = math.inf
     equilibria = 0  # consecutive iterates far inside the residual test (models with algebraic DOFs)
     plain = algebraic.size == 0 and not discrete_gradient
+    factored = False  # chol holds the Cholesky factor of this call's last tangent band
     for it in range(max_iter + 1):
         if plain and it >= 2 and quadratic_stop(history[it - 1, 0], inc, inc_prev, tol_res, tol_inc):
             history[it, 0] = math.nan
@@ -193,8 +210,9 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
         quadratic = (algebraic.size > 0 and not discrete_gradient and math.isfinite(inc_prev)
                      and _quadratic_regime(inc, inc_prev, tol_inc))
         likely = inc <= tol_inc or quadratic
+        reuse = reuse_factor and plain and reuses_factor(factored, inc, inc_prev)
         rnorm = _assemble(U0, U, A, A_tan, rhs, slots, constrained, res, band, b, kc, discrete_gradient, U_mid,
-                          scratch, not likely, lr_w, algebraic, mass) / f_ref
+                          scratch, not (likely or reuse), lr_w, algebraic, mass) / f_ref
         history[it, 0] = rnorm
         history[it, 1] = math.nan
         if not math.isfinite(rnorm):
@@ -205,7 +223,7 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
         equilibria = equilibria + 1 if (algebraic.size > 0 and it > 0 and rnorm <= 0.01 * tol_res) else 0
         if equilibria >= 3:
             return CONVERGED, it
-        if likely and it < max_iter:
+        if likely and not reuse and it < max_iter:
             _assemble(U0, U, A, A_tan, rhs, slots, constrained, res, band, b, kc, discrete_gradient, U_mid, scratch,
                       True, lr_w, algebraic, mass)
         if it == max_iter:
@@ -213,8 +231,14 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
         scale = -2.0 if discrete_gradient else -1.0
         for i in range(res.size):
             res[i] *= scale
-        if factor_solve_lowrank(band, kc, b, res, dU, chol, lu, ipiv, rhs3, rhs_t, ints, chars, small,
-                                pivot_row) == SINGULAR:
+        if reuse:
+            status = solve_lowrank_factored(chol, kc, b, res, dU, rhs3, small)
+            factored = False  # one chord step per factorization
+        else:
+            status = factor_solve_lowrank(band, kc, b, res, dU, chol, lu, ipiv, rhs3, rhs_t, ints, chars, small,
+                                          pivot_row)
+            factored = status == OK
+        if status == SINGULAR:
             return SINGULAR_TANGENT, it
         inc_prev = inc
         inc = 0.0
@@ -302,7 +326,7 @@ class NewtonSystem:
         s, m = self.settings, self.model
         return (self.A, self.A_tan, m.slots, self._constrained, m.force_scale, s.tol_residual, s.tol_increment,
                 s.max_iterations, self.discrete_gradient, self._algebraic, self._mass, *self._arrays, self.history,
-                *self._mid, self._lr_w, *self._work)
+                *self._mid, self._lr_w, *self._work, bool(s.reuse_factor))
 
     def solve(self, U0, U, rhs, *, step: int, t: float, dt: float) -> int:
         """Newton on ``U`` (in place) for the step ``step`` from ``t`` [s]; returns the iterations."""
@@ -320,7 +344,7 @@ def solve_in(U0, U, rhs, ws):
     """:func:`newton_solve` with the workspace tuple of :attr:`NewtonSystem.workspace`."""
     return newton_solve(U0, U, ws[0], ws[1], rhs, ws[2], ws[3], ws[4], ws[5], ws[6], ws[7], ws[8], ws[9], ws[10],
                         ws[11], ws[12], ws[13], ws[14], ws[15], ws[16], ws[17], ws[18], ws[19], ws[20], ws[21],
-                        ws[22], ws[23], ws[24], ws[25], ws[26], ws[27], ws[28])
+                        ws[22], ws[23], ws[24], ws[25], ws[26], ws[27], ws[28], ws[29])
 
 
 @nb.njit(cache=True)
