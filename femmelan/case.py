@@ -116,9 +116,10 @@ REFERENCE: dict[str, tuple[type, dict[str, tuple[str, str]]]] = {
         "tol_residual": ("-", "Newton tolerance on ||R||_2 relative to max(||dead load||, ||step right-hand side||)"),
         "tol_increment": ("m, rad", "Newton tolerance on the increment's max norm"),
         "max_iterations": ("-", "Newton iteration limit per step (1 to 1000)"),
-        "reuse_factor": ("-", ("Newton: iterations after a step's first solve with the band factorization of the "
-                               "iteration before while the increments shrink tenfold (false: a new tangent every "
-                               "iteration; results differ at round-off)")),
+        "reuse_factor": ("-", ("Newton: an iteration in the quadratic end game (last increment shrunk tenfold, "
+                               "residual passing the test or fallen a thousandfold) solves with the band "
+                               "factorization of the iteration before, one reuse per factorization; false: a new "
+                               "tangent every iteration (results differ at round-off)")),
         "min_dt": ("s", ("smallest step of the failure recovery: a step Newton cannot complete is retried as two "
                          "half steps, recursively, down to min_dt (0: dt/64; >= dt: no retry)")),
     }),

@@ -42,6 +42,7 @@ def test_json_round_trip():
     ("[time]\nscheme = 'rk4'\n", [], "newmark"),
     ("[initial]\nmode = 0\n", [], "mode"),
     ("[output]\nfields = 'yes'\n", [], "true or false"),
+    ("[time]\nreuse_factor = 1\n", [], "time.reuse_factor"),
     ("[bridge\nL = 2\n", [], "line 1"),
     ("bridge = 3\n", [], "[bridge] must be a table"),
     ("", ["initial.amplitude=big"], "initial.amplitude"),

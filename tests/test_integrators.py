@@ -96,6 +96,33 @@ def test_newton_accepts_round_off_floor_on_fine_mesh():
     assert stepper.history[state.newton_iterations, 0] <= 1e-9
 
 
+@pytest.mark.parametrize("amplitude, dt", [(2.0, 0.01), (10.0, 0.05)], ids=["regular", "hard steps"])
+def test_the_chord_step_takes_full_newtons_iterations_to_its_state(model32, amplitude, dt):
+    """With ``reuse_factor`` (the default) an iteration in Newton's quadratic end game solves
+    with the band factorization of the one before.  Each of 100 steps, made from the same
+    state by both: the chord takes as many iterations as full Newton on regular steps
+    (increments 1e-5 then 1e-12 m) and at most one more on hard ones (first increments of
+    metres, where an ungated chord step diverged: 0 more measured), its state is full
+    Newton's to 1e-3 tol_increment (the accepted iterates' errors), and the chord is taken
+    (some states differ)."""
+    U0, V0 = ModalInitialData(amplitude=amplitude).dof_vectors(model32.space)
+    chord = Newmark().prepare(model32, dt)
+    full = Newmark(newton=NewtonSettings(reuse_factor=False)).prepare(model32, dt)
+    assert Newmark().newton.reuse_factor
+    state = initial_state(model32, U0, V0)
+    extra, differ, gap = 0, 0, 0.0
+    for _ in range(100):  # (a = 10 m fails for both at step 108)
+        a, b = chord.step(state), full.step(state)
+        assert a.newton_iterations <= b.newton_iterations + 1
+        extra += a.newton_iterations - b.newton_iterations
+        differ += not np.array_equal(a.U, b.U)
+        gap = max(gap, np.max(np.abs(a.U - b.U)))
+        state = b
+    assert gap <= 1e-3 * full.newton.settings.tol_increment
+    assert differ > 0
+    assert extra == 0 if amplitude == 2.0 else extra <= 5
+
+
 def test_an_iterate_accepted_without_its_assembly_passes_the_residual_test(model32):
     """Newton stops at an iterate in the quadratic regime without assembling its residual
     (``quadratic_stop``, history NaN there); assembled afterwards at the same state and

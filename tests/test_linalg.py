@@ -105,3 +105,28 @@ def test_unrolled_factorizations_are_the_generator_output():
     generator = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(generator)
     assert generator.TARGET.read_text() == generator.source()
+
+
+@pytest.mark.parametrize("rank", [2, 4])
+def test_a_kept_factor_solves_new_low_rank_rows_and_right_hand_side(rank):
+    """``solve_lowrank_factored`` with the Cholesky factor ``factor_solve_lowrank`` left for a
+    band solves ``(B + Σ kcᵢ bᵢ bᵢᵀ) x = r`` for other rows, weights and ``r`` on the same band:
+    the dense solve to 1e-10, and bit for bit what a new factorization of that band gives."""
+    from femmelan.linalg import OK, LinearWorkspace, factor_solve_lowrank, solve_lowrank_factored
+
+    rng = np.random.default_rng(11)
+    n, kd = 48, 7
+    band = random_band(n, kd, rng, 20.0)
+    ws = LinearWorkspace(n, kd, rank).as_tuple()
+    x0 = np.zeros(n)
+    assert factor_solve_lowrank(band, np.full(rank, 2.0), rng.standard_normal((rank, n)), rng.standard_normal(n),
+                                x0, *ws) == OK
+    b, kc, r = rng.standard_normal((rank, n)), rng.uniform(0.5, 5.0, rank), rng.standard_normal(n)
+    chol, rhs, small = ws[0], ws[3], ws[7]
+    x = np.zeros(n)
+    assert solve_lowrank_factored(chol, kc, b, r, x, rhs, small) == OK
+    dense = band_to_sparse(band).toarray() + b.T @ np.diag(kc) @ b
+    np.testing.assert_allclose(x, np.linalg.solve(dense, r), rtol=1e-10, atol=1e-10 * np.abs(x).max())
+    fresh = np.zeros(n)
+    factor_solve_lowrank(band, kc, b, r, fresh, *LinearWorkspace(n, kd, rank).as_tuple())
+    assert np.array_equal(x, fresh)

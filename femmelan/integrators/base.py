@@ -53,9 +53,9 @@ class NewtonSettings:
     tol_residual: float = 1e-9
     tol_increment: float = 1e-8
     max_iterations: int = 25
-    #: iterations after a step's first solve with the band factorization of the one before while the
-    #: increments shrink tenfold (:func:`~femmelan.integrators.newton.reuses_factor`); False: a new
-    #: tangent every iteration (the iterations of femmelan ≤ 0.2)
+    #: an iteration in Newton's quadratic end game solves with the band factorization of the one
+    #: before, one reuse per factorization (:func:`~femmelan.integrators.newton.reuses_factor`); False:
+    #: a new tangent every iteration (the Newton of femmelan before this setting)
     reuse_factor: bool = True
 
     def __post_init__(self):

@@ -185,7 +185,7 @@ class Ensemble:
         b = np.zeros((L, rank, n))
         b[:, assembly.RANK:] = self._rows  # constant: the lanes' assemblies write the cables' rows only
         lw = (np.full(L, -1, np.int64), np.zeros(L, np.int64), np.zeros(L, np.int64), np.zeros(L, np.int64),
-              np.zeros((L, 5)), np.zeros((L, ROWS, n)), np.zeros((L, n, kd1)), b, np.zeros((L, rank)))
+              np.zeros((L, 6)), np.zeros((L, ROWS, n)), np.zeros((L, n, kd1)), b, np.zeros((L, rank)))
         lin = LinearWorkspace(n, kd1 - 1, rank)
         bw = (np.zeros((n, L)), np.zeros((n, L)), np.zeros((n, L)), np.zeros((n, kd1, L)), np.zeros((n, rank, L)),
               np.zeros((rank, L)), np.zeros(L), np.zeros((n, kd1, L)), np.zeros((n, rank + 1, L)),

@@ -21,8 +21,8 @@ import numba as nb
 
 from ..linalg import SINGULAR, _band_solve, dot
 from ..model.assembly import RANK
-from . import batched, forcing, loop
-from .newton import CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble, quadratic_stop, reuses_factor
+from . import batched, batched_linalg, forcing, loop
+from .newton import CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble, may_reuse_factor, quadratic_stop, reuses_factor
 from .watch import watch_rows
 
 __all__ = ["run_lanes", "RUNNING", "DONE", "STOPPED", "FAILED", "ROWS"]
@@ -168,6 +168,7 @@ def _check(ln, rnorm, mb, sh, lw) -> bool:
     tol_res, tol_inc, max_iter = sh[12], sh[13], sh[14]
     it, fl = lw[2], lw[4]
     rn = rnorm / fl[ln, 0]
+    fl[ln, 5] = fl[ln, 3]  # the iterate before's
     fl[ln, 3] = rn
     inc, inc_prev = fl[ln, 1], fl[ln, 2]
     if not math.isfinite(rn):
@@ -184,12 +185,13 @@ def _check(ln, rnorm, mb, sh, lw) -> bool:
 
 
 @nb.njit(cache=True)
-def _reuses(ln, sh, lw) -> bool:
-    """Whether the lane's next solve reuses its band factorization, as
+def _may_reuse(ln, sh, lw) -> bool:
+    """Whether the lane's next solve may reuse its band factorization, as
     :func:`~femmelan.integrators.newton.newton_solve` decides (``reuse_factor``, the plain form:
-    :func:`~femmelan.integrators.newton.reuses_factor`)."""
+    :func:`~femmelan.integrators.newton.may_reuse_factor`); it does if its residual then passes
+    the test (:func:`~femmelan.integrators.newton.reuses_factor`, after :func:`_check`)."""
     fl = lw[4]
-    return sh[31] and not sh[15] and reuses_factor(fl[ln, 4] != 0.0, fl[ln, 1], fl[ln, 2])
+    return sh[31] and not sh[15] and may_reuse_factor(fl[ln, 4] != 0.0, fl[ln, 1], fl[ln, 2])
 
 
 @nb.njit(cache=True)
@@ -203,13 +205,14 @@ def _assemble_lane(ln, mb, sh, lw, bw) -> bool:
     j = stages[stage[ln]]
     w = work[ln]
     likely = fl[ln, 1] <= tol_inc
-    reuse = _reuses(ln, sh, lw)
-    bw[19][ln] = reuse
+    may = _may_reuse(ln, sh, lw)
     rnorm = _assemble(w[_U0], w[_U1], As[j], A_tans[j], w[_RHS], slots, constrained, w[_RES], band[ln], b[ln],
-                      kc[ln], dg, w[_MID], w[_SCR], not (likely or reuse), sh[22][j], sh[25], sh[6])
+                      kc[ln], dg, w[_MID], w[_SCR], not (likely or may), sh[22][j], sh[25], sh[6])
     if not _check(ln, rnorm, mb, sh, lw):
         return False
-    if likely and not reuse:
+    reuse = reuses_factor(may, fl[ln, 3], fl[ln, 5], sh[12])  # _check stored ||R|| / f_ref
+    bw[19][ln] = reuse
+    if (likely or may) and not reuse:
         _assemble(w[_U0], w[_U1], As[j], A_tans[j], w[_RHS], slots, constrained, w[_RES], band[ln], b[ln], kc[ln],
                   dg, w[_MID], w[_SCR], True, sh[22][j], sh[25], sh[6])
     scale = -2.0 if dg else -1.0
@@ -242,8 +245,9 @@ def _assemble_batched(mb, sh, lw, bw, need) -> None:
     batched.batch_cable_terms(Ut, sh[2][0], sh[3][0], rhst, sh[10], sh[9], res_t, band_s, Bt, kcw, rnorm, cw, sh[28],
                               sh[22][0], sh[29][0])
     for ln in range(L):
-        bw[19][ln] = member[ln] >= 0 and _reuses(ln, sh, lw)  # before the tests: a converged lane moves on
+        may = member[ln] >= 0 and _may_reuse(ln, sh, lw)  # before the tests: a converged lane moves on
         need[ln] = member[ln] >= 0 and _check(ln, rnorm[ln], mb, sh, lw)
+        bw[19][ln] = need[ln] and reuses_factor(may, lw[4][ln, 3], lw[4][ln, 5], sh[12])
         if need[ln]:
             for i in range(n):
                 res_t[i, ln] *= -1.0
@@ -279,14 +283,14 @@ def _solve(need, bw) -> None:
                     R[j, i, m] = 0.0
                 for i in range(rank):
                     Bt[j, i, m] = 0.0
-    batched.batch_cholesky(chol, ok)
+    batched_linalg.batch_cholesky(chol, ok)
     for m in range(L):
         if need[m] and reuse[m]:
             ok[m] = True
             for j in range(n):
                 for d in range(kd1):
                     chol[j, d, m] = kept[j, d, m]
-    batched.batch_solve(chol, R)
+    batched_linalg.batch_solve(chol, R)
     for m in range(L):
         status[m] = 0
         if need[m] and not ok[m]:  # not positive definite: the scalar path's LU, lane by lane
@@ -301,7 +305,7 @@ def _solve(need, bw) -> None:
             for j in range(n):
                 for i in range(rank + 1):
                     R[j, i, m] = rhs1[j, i]
-    batched.batch_woodbury(R, Bt, kcw, need, acc, small, z, status)
+    batched_linalg.batch_woodbury(R, Bt, kcw, need, acc, small, z, status)
 
 
 @nb.njit(cache=True)

@@ -141,16 +141,29 @@ def quadratic_stop(rnorm_before, inc, inc_prev, tol_res, tol_inc) -> bool:
 
 
 @nb.njit(cache=True, inline="always")
-def reuses_factor(factored, inc, inc_prev) -> bool:
-    """Whether Newton's next iteration solves with the factorization of the band of the one
-    before instead of a new tangent band (a chord step on the band; the rank-two cable part
-    is assembled with the residual): the iteration before factored a new band by Cholesky
-    (``factored``; one chord step per factorization, Shamanskii's method: third order per
-    factorization, so that hard steps take no more iterations than with full Newton) and its
-    increment shrank tenfold (after the first, always).  Measured on the Tacoma case
-    (N = 64, dt = 5 ms): the first increment ~4e-5 m, the second (~2e-12 m) as with full
-    Newton to three digits, whose accepted iterate it matches to round-off of the state."""
+def may_reuse_factor(factored, inc, inc_prev) -> bool:
+    """Whether Newton's next iteration may solve with the factorization of the band of the one
+    before (a chord step on the band), so that it assembles the residual alone first: the
+    iteration before factored a new band by Cholesky (``factored``; one chord step per
+    factorization) and its increment shrank tenfold (after the first, always).  It does so
+    if that residual shows the quadratic end game (:func:`reuses_factor`), else it assembles
+    the tangent as full Newton does."""
     return factored and inc <= 0.1 * inc_prev
+
+
+@nb.njit(cache=True, inline="always")
+def reuses_factor(may, rnorm, rnorm_before, tol_res) -> bool:
+    """Whether the iteration solves with the factor of the one before: it may
+    (:func:`may_reuse_factor`) and its iterate shows Newton's quadratic end game, where the
+    band of the iterate before is as good as a new one: its residual ``rnorm = ||R||₂ / f_ref``
+    passes the residual test or fell a thousandfold from the iterate before's
+    (``rnorm_before``).  Measured on the Tacoma case: the first increment ~4e-5 m (N = 64,
+    dt = 5 ms), the second (~2e-12 m) as with full Newton to three digits, whose accepted
+    iterate it matches to round-off of the state; the residual falls 1e-7 (at most 3e-7;
+    N = 512, dt = 10 ms: at most 2e-6) over the first iteration.  On steps whose first
+    increments are of metres (a = 10 m, dt = 50 ms, 32 elements; the residual falls
+    0.2 over the first iteration) a chord step there diverged, hence the test."""
+    return may and (rnorm <= tol_res or rnorm <= 1e-3 * rnorm_before)
 
 
 @nb.njit(cache=True)
@@ -189,9 +202,10 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
     tolerance; at N = 512, dt = 10 ms (3 000 steps) the same, at most 1.5e-4 × (the other
     quarter of the steps, whose first iterate's residual was above the tolerance, still
     assemble it).
-    With ``reuse_factor`` (the same models) an iteration after the first solves with the band
-    factorization of the iteration before (:func:`reuses_factor`): its assembly is the
-    residual's (the cables' rank-two part comes fresh with it), not the tangent band's.
+    With ``reuse_factor`` (the same models) an iteration in the quadratic end game solves
+    with the band factorization of the iteration before (:func:`may_reuse_factor`,
+    :func:`reuses_factor`): its assembly is the residual's (the cables' rank-two part comes
+    fresh with it), not the tangent band's.
     ``history[k] = (||R_k||₂ / f_ref, ||ΔU_k||_∞)`` (an accepted iterate's residual: NaN).
     """
     f_ref = max(force_scale, math.sqrt(dot(rhs, rhs)))
@@ -210,9 +224,9 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
         quadratic = (algebraic.size > 0 and not discrete_gradient and math.isfinite(inc_prev)
                      and _quadratic_regime(inc, inc_prev, tol_inc))
         likely = inc <= tol_inc or quadratic
-        reuse = reuse_factor and plain and reuses_factor(factored, inc, inc_prev)
+        may = reuse_factor and plain and may_reuse_factor(factored, inc, inc_prev)
         rnorm = _assemble(U0, U, A, A_tan, rhs, slots, constrained, res, band, b, kc, discrete_gradient, U_mid,
-                          scratch, not (likely or reuse), lr_w, algebraic, mass) / f_ref
+                          scratch, not (likely or may), lr_w, algebraic, mass) / f_ref
         history[it, 0] = rnorm
         history[it, 1] = math.nan
         if not math.isfinite(rnorm):
@@ -223,7 +237,8 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
         equilibria = equilibria + 1 if (algebraic.size > 0 and it > 0 and rnorm <= 0.01 * tol_res) else 0
         if equilibria >= 3:
             return CONVERGED, it
-        if likely and not reuse and it < max_iter:
+        reuse = reuses_factor(may, rnorm, history[it - 1, 0], tol_res)
+        if (likely or may) and not reuse and it < max_iter:
             _assemble(U0, U, A, A_tan, rhs, slots, constrained, res, band, b, kc, discrete_gradient, U_mid, scratch,
                       True, lr_w, algebraic, mass)
         if it == max_iter:
