@@ -22,7 +22,8 @@ import numba as nb
 from ..linalg import SINGULAR, _band_solve, dot
 from ..model.assembly import RANK
 from . import batched, batched_linalg, forcing, loop
-from .newton import CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble, may_reuse_factor, quadratic_stop, reuses_factor
+from .newton import (CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble, may_reuse_factor,
+                     quadratic_stop, reuses_factor)
 from .watch import watch_rows
 
 __all__ = ["run_lanes", "RUNNING", "DONE", "STOPPED", "FAILED", "ROWS"]
@@ -188,8 +189,8 @@ def _check(ln, rnorm, mb, sh, lw) -> bool:
 def _may_reuse(ln, sh, lw) -> bool:
     """Whether the lane's next solve may reuse its band factorization, as
     :func:`~femmelan.integrators.newton.newton_solve` decides (``reuse_factor``, the plain form:
-    :func:`~femmelan.integrators.newton.may_reuse_factor`); it does if its residual then passes
-    the test (:func:`~femmelan.integrators.newton.reuses_factor`, after :func:`_check`)."""
+    :func:`~femmelan.integrators.newton.may_reuse_factor`); it does if its residual then shows
+    the quadratic end game (:func:`~femmelan.integrators.newton.reuses_factor`, after :func:`_check`)."""
     fl = lw[4]
     return sh[31] and not sh[15] and may_reuse_factor(fl[ln, 4] != 0.0, fl[ln, 1], fl[ln, 2])
 
@@ -265,31 +266,38 @@ def _solve(need, bw) -> None:
     n, kd1, L = chol.shape
     kd = kd1 - 1
     rank = Bt.shape[1]
+    fresh = False  # some lane factors a new band (else every lane's factor is kept: no factorization)
+    for m in range(L):
+        fresh = fresh or (need[m] and not reuse[m])
     for j in range(n):
         for m in range(L):
             if need[m]:
-                for d in range(kd1):
-                    if reuse[m]:  # its factor survives the batched factorization here
-                        kept[j, d, m] = chol[j, d, m]
-                    else:
-                        chol[j, d, m] = band_s[j, d, m]
+                if fresh:
+                    for d in range(kd1):
+                        if reuse[m]:  # its factor survives the batched factorization here
+                            kept[j, d, m] = chol[j, d, m]
+                        else:
+                            chol[j, d, m] = band_s[j, d, m]
                 R[j, 0, m] = res_t[j, m]
                 for i in range(rank):
                     R[j, i + 1, m] = Bt[j, i, m]
             else:  # a lane without a system solves the identity: nothing grows there
-                for d in range(kd1):
-                    chol[j, d, m] = 1.0 if d == kd else 0.0
+                if fresh:
+                    for d in range(kd1):
+                        chol[j, d, m] = 1.0 if d == kd else 0.0
                 for i in range(rank + 1):
                     R[j, i, m] = 0.0
                 for i in range(rank):
                     Bt[j, i, m] = 0.0
-    batched_linalg.batch_cholesky(chol, ok)
+    if fresh:
+        batched_linalg.batch_cholesky(chol, ok)
     for m in range(L):
         if need[m] and reuse[m]:
             ok[m] = True
-            for j in range(n):
-                for d in range(kd1):
-                    chol[j, d, m] = kept[j, d, m]
+            if fresh:
+                for j in range(n):
+                    for d in range(kd1):
+                        chol[j, d, m] = kept[j, d, m]
     batched_linalg.batch_solve(chol, R)
     for m in range(L):
         status[m] = 0
