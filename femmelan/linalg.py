@@ -21,8 +21,8 @@ from numba.extending import get_cython_function_address
 
 from .banded import band_cholesky, band_cholesky_solve, band_matvec_add
 
-__all__ = ["BandedLowRank", "LinAlgFailure", "factor_solve_lowrank", "solve_lowrank_factored", "LinearWorkspace", "band_matvec_add",
-           "band_cholesky", "band_cholesky_solve"]
+__all__ = ["BandedLowRank", "LinAlgFailure", "factor_solve_lowrank", "solve_lowrank_factored", "LinearWorkspace",
+           "band_matvec_add", "band_cholesky", "band_cholesky_solve"]
 
 def _lapack(name: str, n_args: int):
     """LAPACK routine ``name`` from scipy's cython_lapack as a numba external function

@@ -164,7 +164,7 @@ class Ensemble:
         # RANK, their weights in the residual (lr_w) and the tangent (kc) per distinct stage
         rank = workspaces[0][13].shape[0]
         self._rows = np.ascontiguousarray(workspaces[0][13][assembly.RANK:])
-        lr_w = np.ascontiguousarray(np.stack([ws[19] for ws in workspaces]).reshape(len(workspaces), rank - assembly.RANK))
+        lr_w = np.ascontiguousarray(np.stack([ws[19] for ws in workspaces]).reshape(len(workspaces), -1))
         kc_rows = np.ascontiguousarray(np.stack([ws[14][assembly.RANK:] for ws in workspaces]))
         self._shared = (kind, params, np.stack([ws[0] for ws in workspaces]), np.stack([ws[1] for ws in workspaces]),
                         stages, stage_dt, model.mass_band, model.stiffness_band, model.external_force(0.0),
