@@ -143,21 +143,11 @@ def _lowrank_rhs(b, r, rhs):
 
 
 @nb.njit(cache=True, inline="always")
-def _woodbury(kc, b, x, rhs, small):
-    """From ``rhs = B⁻¹ [r, b₁ … b_m]``: ``x = y₀ − Y z`` with the capacitance system
-    ``(I + diag(kc) b Y) z = diag(kc) b y₀``; returns OK or SINGULAR (the capacitance)."""
-    m, n = b.shape
-    if m == 2:
-        _capacitance_2(b, rhs, kc, small)
-    else:
-        for i in range(m):
-            for j in range(m + 1):
-                col = j + 1 if j < m else 0  # small[:, :m] from Y, small[:, m] from y0
-                acc = 0.0
-                for k in range(n):
-                    acc += b[i, k] * rhs[k, col]
-                small[i, j] = (1.0 if i == j else 0.0) + kc[i] * acc if j < m else kc[i] * acc
-    # Gaussian elimination with partial pivoting on the tiny m × m system
+def solve_capacitance(small):
+    """The capacitance system ``small`` (m × (m + 1): matrix, then right-hand side) solved in
+    place by Gaussian elimination with partial pivoting: the solution in its last column;
+    returns OK or SINGULAR (a zero pivot)."""
+    m = small.shape[0]
     for k in range(m):
         p = k
         for i in range(k + 1, m):
@@ -176,6 +166,26 @@ def _woodbury(kc, b, x, rhs, small):
         for j in range(k + 1, m):
             acc -= small[k, j] * small[j, m]
         small[k, m] = acc / small[k, k]
+    return OK
+
+
+@nb.njit(cache=True, inline="always")
+def _woodbury(kc, b, x, rhs, small):
+    """From ``rhs = B⁻¹ [r, b₁ … b_m]``: ``x = y₀ − Y z`` with the capacitance system
+    ``(I + diag(kc) b Y) z = diag(kc) b y₀``; returns OK or SINGULAR (the capacitance)."""
+    m, n = b.shape
+    if m == 2:
+        _capacitance_2(b, rhs, kc, small)
+    else:
+        for i in range(m):
+            for j in range(m + 1):
+                col = j + 1 if j < m else 0  # small[:, :m] from Y, small[:, m] from y0
+                acc = 0.0
+                for k in range(n):
+                    acc += b[i, k] * rhs[k, col]
+                small[i, j] = (1.0 if i == j else 0.0) + kc[i] * acc if j < m else kc[i] * acc
+    if solve_capacitance(small) == SINGULAR:
+        return SINGULAR
     for j in range(n):
         acc = rhs[j, 0]
         for i in range(m):

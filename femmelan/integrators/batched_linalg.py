@@ -19,7 +19,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ..linalg import SINGULAR
+from ..linalg import SINGULAR, solve_capacitance
 
 __all__ = ["batch_cholesky", "batch_solve", "batch_woodbury"]
 
@@ -111,26 +111,8 @@ def batch_woodbury(R, Bt, kc, need, acc, small, z, status):
             for j in range(rank + 1):
                 small[i, j] = (1.0 if i == j else 0.0) + kc[i, m] * acc[i, j, m] if j < rank else \
                     kc[i, m] * acc[i, j, m]
-        for k in range(rank):
-            p = k
-            for i in range(k + 1, rank):
-                if abs(small[i, k]) > abs(small[p, k]):
-                    p = i
-            if small[p, k] == 0.0:
-                status[m] = SINGULAR
-                break
-            for j in range(rank + 1):
-                small[k, j], small[p, j] = small[p, j], small[k, j]
-            for i in range(k + 1, rank):
-                f = small[i, k] / small[k, k]
-                for j in range(k, rank + 1):
-                    small[i, j] -= f * small[k, j]
-        if status[m] == SINGULAR:
+        if solve_capacitance(small) == SINGULAR:
+            status[m] = SINGULAR
             continue
-        for k in range(rank - 1, -1, -1):
-            a = small[k, rank]
-            for j in range(k + 1, rank):
-                a -= small[k, j] * small[j, rank]
-            small[k, rank] = a / small[k, k]
         for i in range(rank):
             z[i, m] = small[i, rank]

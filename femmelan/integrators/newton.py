@@ -237,7 +237,7 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
         equilibria = equilibria + 1 if (algebraic.size > 0 and it > 0 and rnorm <= 0.01 * tol_res) else 0
         if equilibria >= 3:
             return CONVERGED, it
-        reuse = reuses_factor(may, rnorm, history[it - 1, 0], tol_res)
+        reuse = may and reuses_factor(may, rnorm, history[it - 1, 0], tol_res)  # may: it >= 1
         if (likely or may) and not reuse and it < max_iter:
             _assemble(U0, U, A, A_tan, rhs, slots, constrained, res, band, b, kc, discrete_gradient, U_mid, scratch,
                       True, lr_w, algebraic, mass)
