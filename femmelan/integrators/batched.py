@@ -26,6 +26,8 @@ import math
 import numba as nb
 import numpy as np
 
+from ..model.trig import sincos
+
 __all__ = ["batch_cable_terms", "cable_work", "LANE_FIELDS"]
 
 _W = (0, 1, 4, 5)
@@ -72,9 +74,8 @@ def _cable_pass(U, geo, ell, qp, gp, gm, tmp):
                     th[m] += U[it, m] * nn
                     thx[m] += U[it, m] * nx
             v = qp[e, q]
-            for m in range(L):  # libm, lane by lane
-                v[0, m] = math.cos(th[m])
-                v[1, m] = math.sin(th[m])
+            for m in range(L):  # the scalar pass's sincos, vectorised over the lanes
+                v[0, m], v[1, m] = sincos(th[m])
             y = yp[e, q]
             x = xi[e, q]
             W = wr[q] * h

@@ -16,6 +16,8 @@ import math
 import numba as nb
 import numpy as np
 
+from .trig import sincos
+
 _W = (0, 1, 4, 5)  # element-local slots of w, w' at both nodes
 _T = (2, 3, 6, 7)  # and of θ, θ'
 
@@ -65,7 +67,7 @@ def _point_table(U, geo, ell, v):
     """Every quadrature point's ``cos θ, sin θ, θ_x, p±, r±`` and ``W (r± − ξ)`` into the rows of
     ``v`` (:data:`QP_FIELDS`, n_q, n_el), vectorised over the elements: one loop per row,
     the same operations in the same order as a point-by-point loop, so the same bits;
-    ``cos``, ``sin`` are libm's, point by point."""
+    ``cos``, ``sin`` by :func:`~femmelan.model.trig.sincos` (vectorised too)."""
     pos, W_t, yp_t, xi_t, N_t, Nx_t = geo[6], geo[7], geo[8], geo[9], geo[10], geo[11]
     n_q, n_el = yp_t.shape
     d = pos[0]
@@ -81,8 +83,7 @@ def _point_table(U, geo, ell, v):
         _interpolate(Un, pos, d, _T, N_t, q, n_el, th)
         _interpolate(Un, pos, d, _T, Nx_t, q, n_el, tx_r)
         for e in range(n_el):
-            c_r[e] = math.cos(th[e])
-            s_r[e] = math.sin(th[e])
+            c_r[e], s_r[e] = sincos(th[e])
         for e in range(n_el):
             pp_r[e] = y_r[e] + w_x[e] + ell * c_r[e] * tx_r[e]
         for e in range(n_el):

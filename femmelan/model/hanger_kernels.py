@@ -24,6 +24,7 @@ import numba as nb
 import numpy as np
 
 from .kernels import _sinc
+from .trig import sincos
 
 __all__ = ["HangerGeometry", "hanger_geometry", "add_hanger_terms", "hanger_energy", "add_hanger_discrete_gradient",
            "hanger_tensions", "hanger_extrema", "add_hanger_discrete_gradient_tangent",
@@ -106,8 +107,7 @@ def add_hanger_terms(U, geo, ell, res, band, with_band):
         Ke[:] = 0.0
         for q in range(n_q):
             w, th, vp, vm = _hanger_fields(U, base, pos, q, Ne)
-            c = math.cos(th)
-            s = math.sin(th)
+            c, s = sincos(th)
             kk = k[e, q]
             ep = w + ell * s - vp + d0[e, q]
             em = w - ell * s - vm + d0[e, q]

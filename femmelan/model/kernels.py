@@ -30,6 +30,7 @@ import numba as nb
 import numpy as np
 
 from .cable_points import QP_FIELDS, _T, _W, _cable_pass
+from .trig import sincos
 
 
 class CableGeometry(NamedTuple):
@@ -339,8 +340,8 @@ def add_cable_discrete_gradient(U0, U1, geo, H, ell, kc, res, torque):
         for q in range(n_q):
             w_x0, th0, th_x0 = _deck_fields(U0, base, pos, q, Ne, Nxe)
             w_x1, th1, th_x1 = _deck_fields(U1, base, pos, q, Ne, Nxe)
-            c0 = math.cos(th0)
-            c1 = math.cos(th1)
+            c0 = sincos(th0)[0]
+            c1 = sincos(th1)[0]
             y = yp[e, q]
             p0p = y + w_x0 + ell * c0 * th_x0
             p0m = y + w_x0 - ell * c0 * th_x0
@@ -350,13 +351,14 @@ def add_cable_discrete_gradient(U0, U1, geo, H, ell, kc, res, torque):
             dr_m = (p0m + p1m) / (math.sqrt(1.0 + p0m * p0m) + math.sqrt(1.0 + p1m * p1m))
             half = 0.5 * (th1 - th0)
             sinc = _sinc(half)
-            d_cos = -math.sin(0.5 * (th0 + th1)) * sinc
+            c_mid, s_mid = sincos(0.5 * (th0 + th1))
+            d_cos = -s_mid * sinc
             c_bar = 0.5 * (c0 + c1)
             thx_bar = 0.5 * (th_x0 + th_x1)
             W = wr[q] * h
             fp = W * (H * xi[e, q] + kc * gbar_p) * dr_p
             fm = W * (H * xi[e, q] + kc * gbar_m) * dr_m
-            ft = torque[e, q] * math.cos(0.5 * (th0 + th1)) * sinc if loaded else 0.0
+            ft = torque[e, q] * c_mid * sinc if loaded else 0.0
             for a in range(4):
                 res[base + pos[1 + _W[a]]] += (fp + fm) * Nxe[q, a]
                 res[base + pos[1 + _T[a]]] += (ell * (fp - fm) * (c_bar * Nxe[q, a] + thx_bar * d_cos * Ne[q, a])
