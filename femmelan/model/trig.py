@@ -9,8 +9,8 @@ vector code: about 3 ns per point.
 
 Accuracy against long-double evaluations (tests/test_trig.py, random angles and the
 multiples of π/2): within 0.57 ulp for |θ| ≤ 0.3 rad (the same bits as libm's in 99 % of
-the points), 1.5 ulp up to 100 rad, 2.4 ulp up to 1e6 rad.  Results therefore differ from
-libm's at round-off.
+the points), 1.5 ulp up to 100 rad, 2.3 ulp up to 1e5 rad (the test's range; 2.4 ulp up to
+1e6 rad, measured the same way once).  Results therefore differ from libm's at round-off.
 """
 
 from __future__ import annotations
