@@ -18,7 +18,10 @@ from .hanger_kernels import hanger_extrema
 @nb.njit(cache=True, inline="always")
 def _sincos(th):
     """``(sin θ, cos θ)``; for |θ| < 0.05 rad by their Taylor series to θ⁹ and θ⁸, whose
-    remainders (below θ¹¹/11! and θ¹⁰/10!, 3e-20 relative) are far below round-off."""
+    remainders (below θ¹¹/11! and θ¹⁰/10!, 3e-20 relative) are far below round-off.  Not
+    :func:`~femmelan.model.trig.sincos`: this kernel's point loop is scalar, where the branch
+    is cheaper (the check at N = 512 took 62.5 µs with it, 79.6 µs with ``sincos``: single runs,
+    not interleaved, of ``python scripts/bench.py --step-parts``)."""
     if abs(th) < 0.05:
         t2 = th * th
         c = 1.0 - t2 * (0.5 - t2 * (1.0 / 24 - t2 * (1.0 / 720 - t2 * (1.0 / 40320))))
