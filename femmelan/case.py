@@ -51,6 +51,7 @@ class TimeSettings:
     tol_increment: float = 1e-8
     max_iterations: int = 25
     reuse_factor: bool = True
+    keep_factor: bool = True
     min_dt: float = 0.0
 
     @property
@@ -120,6 +121,11 @@ REFERENCE: dict[str, tuple[type, dict[str, tuple[str, str]]]] = {
                                "residual passing the test or fallen a thousandfold) solves with the band "
                                "factorization of the iteration before, one reuse per factorization; false: a new "
                                "tangent every iteration (results differ at round-off)")),
+        "keep_factor": ("-", ("Newton: the band factorization is kept across steps: chord steps on the tangent of "
+                              "an earlier iterate while each residual falls a thousandfold, a new tangent where it "
+                              "does not (then full Newton for 8 steps) and at every output row; Newmark and "
+                              "generalized-alpha with inextensible hangers; false: a new tangent every step "
+                              "(results differ within the Newton tolerances)")),
         "min_dt": ("s", ("smallest step of the failure recovery: a step Newton cannot complete is retried as two "
                          "half steps, recursively, down to min_dt (0: dt/64; >= dt: no retry)")),
     }),

@@ -15,7 +15,7 @@ from conftest import random_state
 from femmelan.case import load_case
 from femmelan.integrators import batched, lanes, loop
 from femmelan.integrators.ensemble import DONE, FAILED, RUNNING, STOPPED, Ensemble, Members
-from femmelan.integrators.newton import _assemble
+from femmelan.integrators.newton import KEEP_ANCHORED, KEEP_PERIOD, _assemble
 from femmelan.integrators.watch import watch_rows, watch_table
 from femmelan.linalg import LinearWorkspace, factor_solve_lowrank
 from femmelan.monitors import Observer
@@ -90,7 +90,7 @@ def test_batched_kernels_equal_the_scalar_ones(damped):
                                np.zeros(0, np.int64), run.model.mass_band)
     got = [np.zeros((n, L)), np.zeros((n, kd1, L)), np.zeros((n, rank, L)), np.zeros((rank, L)), np.zeros(L)]
     batched.batch_cable_terms(np.ascontiguousarray(U.T), A, A_tan, np.ascontiguousarray(rhs.T), slots, cons, *got,
-                              batched.cable_work(slots, L), rows, lr_w, kc_rows)
+                              batched.cable_work(slots, L), rows, lr_w, kc_rows, True)
     assert np.array_equal(got[0].T, want[0]) and np.array_equal(np.moveaxis(got[1], 2, 0), want[1])
     assert np.array_equal(np.transpose(got[2], (2, 1, 0)), want[2]) and np.array_equal(got[3].T, want[3])
     assert np.array_equal(got[4], want[4])
@@ -192,6 +192,9 @@ def test_members_are_their_single_runs(scheme, damped):
     assert ens.batched == (scheme != "triple-jump")  # lanes one by one for a composition
     assert (head.model.damping_operator is not None) == damped
     assert set(members.status) <= {DONE, STOPPED} and STOPPED in members.status and DONE in members.status
+    # the factor kept across steps (a row's period: 10 steps) is the plain schemes' (their chord steps mirrored)
+    assert (members.keep[:, KEEP_PERIOD] == 10).all() and (members.keep[:, KEEP_ANCHORED] == 1).any() == (
+        scheme != "triple-jump")
     for k, case in enumerate(cases):
         result, state = single(case)
         stab = result.stability

@@ -106,8 +106,8 @@ def test_the_chord_step_takes_full_newtons_iterations_to_its_state(model32, ampl
     Newton's to 1e-3 tol_increment (the accepted iterates' errors), and the chord is taken
     (some states differ)."""
     U0, V0 = ModalInitialData(amplitude=amplitude).dof_vectors(model32.space)
-    chord = Newmark().prepare(model32, dt)
-    full = Newmark(newton=NewtonSettings(reuse_factor=False)).prepare(model32, dt)
+    chord = Newmark(newton=NewtonSettings(keep_factor=False)).prepare(model32, dt)
+    full = Newmark(newton=NewtonSettings(reuse_factor=False, keep_factor=False)).prepare(model32, dt)
     assert Newmark().newton.reuse_factor
     state = initial_state(model32, U0, V0)
     extra, differ, gap = 0, 0, 0.0
@@ -123,15 +123,67 @@ def test_the_chord_step_takes_full_newtons_iterations_to_its_state(model32, ampl
     assert extra == 0 if amplitude == 2.0 else extra <= 5
 
 
-def test_an_iterate_accepted_without_its_assembly_passes_the_residual_test(model32):
-    """Newton stops at an iterate in the quadratic regime without assembling its residual
-    (``quadratic_stop``, history NaN there); assembled afterwards at the same state and
+@pytest.mark.parametrize("amplitude, dt", [(2.0, 0.01), (10.0, 0.05)], ids=["regular", "hard steps"])
+def test_the_kept_factor_takes_each_step_to_full_newtons_state(model32, amplitude, dt):
+    """With ``keep_factor`` (the default) the band factor of an earlier iterate serves the
+    next steps (chord steps, gated).  Each of 100 steps made from full Newton's state by
+    both: the kept factor's state is full Newton's within the increment tolerance (both
+    accept iterates whose errors are below it), the anchor is kept over most regular steps
+    (chord steps taken), and on hard steps (first increments of metres) the gate refuses
+    it (a new anchor and full Newton for a while, the cooldown) and the steps still converge."""
+    from femmelan.integrators.newton import KEEP_COOLDOWN_LEFT
+
+    U0, V0 = ModalInitialData(amplitude=amplitude).dof_vectors(model32.space)
+    kept = Newmark().prepare(model32, dt)
+    full = Newmark(newton=NewtonSettings(reuse_factor=False, keep_factor=False)).prepare(model32, dt)
+    assert Newmark().newton.keep_factor and not full.newton.keep.any()
+    state = initial_state(model32, U0, V0)
+    gap, same_anchor, cooled = 0.0, 0, 0
+    for _ in range(100):  # (a = 10 m fails for both at step 108)
+        anchor = kept.newton.anchor.copy()
+        a, b = kept.step(state), full.step(state)
+        gap = max(gap, np.max(np.abs(a.U - b.U)))
+        same_anchor += np.array_equal(anchor, kept.newton.anchor)
+        cooled += kept.newton.keep[KEEP_COOLDOWN_LEFT] > 0
+        state = b
+    assert gap <= full.newton.settings.tol_increment
+    if amplitude == 2.0:
+        assert same_anchor >= 80 and cooled == 0  # 88 measured (aged anchors dropped after 3 solves)
+    else:
+        assert cooled > 0
+
+
+def test_a_kept_factor_rebuilt_from_its_anchor_gives_the_same_steps(model32):
+    """The factor kept across steps is a function of its anchor: a second stepper handed the
+    first one's ``keep`` state and ``anchor`` with the factor not built (as a run continued
+    from an ensemble's member gets them) rebuilds it and makes the next steps bit for bit."""
+    from femmelan.integrators.newton import KEEP_BUILT
+
+    U0, V0 = ModalInitialData(amplitude=2.0).dof_vectors(model32.space)
+    first, second = Newmark().prepare(model32, 0.01), Newmark().prepare(model32, 0.01)
+    state = initial_state(model32, U0, V0)
+    for _ in range(7):
+        state = first.step(state)
+    second.newton.keep[:] = first.newton.keep
+    second.newton.keep[KEEP_BUILT] = 0
+    second.newton.anchor[:] = first.newton.anchor
+    a = b = state
+    for _ in range(20):
+        a, b = first.step(a), second.step(b)
+        assert np.array_equal(a.U, b.U) and a.newton_iterations == b.newton_iterations
+
+
+@pytest.mark.parametrize("keep, least", [(False, 100), (True, 20)], ids=["quadratic stop", "linear stop"])
+def test_an_iterate_accepted_without_its_assembly_passes_the_residual_test(model32, keep, least):
+    """Newton stops at an iterate in the quadratic regime (``quadratic_stop``) or, after a
+    chord step on a factor kept across steps, in the linear one (``linear_stop``) without
+    assembling its residual (history NaN there); assembled afterwards at the same state and
     right-hand side, that residual passes the test the stop skipped, and the iterate is
     converged: one more Newton solve from it moves it by round-off only."""
     from femmelan.integrators.newton import _assemble, solve_in
 
     U0, V0 = ModalInitialData(amplitude=2.0).dof_vectors(model32.space)
-    stepper = Newmark().prepare(model32, 0.01)
+    stepper = Newmark(newton=NewtonSettings(keep_factor=keep)).prepare(model32, 0.01)
     settings, ws = stepper.newton.settings, stepper.newton.workspace
     state = initial_state(model32, U0, V0)
     skipped = 0
@@ -151,4 +203,6 @@ def test_an_iterate_accepted_without_its_assembly_passes_the_residual_test(model
         # converged to round-off (9e-16 m measured), not merely inside the tolerance: an iterate
         # accepted one Newton step early would move by about the last increment (~1e-9 m)
         assert np.max(np.abs(U_more - U)) <= 1e-3 * settings.tol_increment
-    assert skipped >= 100  # the stop is the common case (every step here, 200 measured; residuals <= 2e-16)
+    # the quadratic stop is the common case (every step here, 200 measured; residuals <= 2e-16);
+    # the linear one where the kept factor's two chord steps suffice
+    assert skipped >= least

@@ -174,6 +174,7 @@ def test_one_injected_rejection_is_two_half_steps(monkeypatch):
     monkeypatch.undo()
     run = FERun(case)
     half = run.scheme.prepare(run.model, 0.01)
+    half.newton.keep_period(0)  # as the runner's recovery steppers: no factor kept across steps
     s = half.step(states[4])
     s = half.step(s)
     np.testing.assert_array_equal(s.U, states[5].U)

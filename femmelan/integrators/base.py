@@ -57,6 +57,10 @@ class NewtonSettings:
     #: before, one reuse per factorization (:func:`~femmelan.integrators.newton.reuses_factor`); False:
     #: a new tangent every iteration (the Newton of femmelan before this setting)
     reuse_factor: bool = True
+    #: the band factorization is kept across steps (chord steps on the tangent of an earlier
+    #: iterate while they contract a thousandfold, :func:`~femmelan.integrators.newton.newton_solve`),
+    #: for the models and forms where ``reuse_factor`` acts; False: a new tangent every step
+    keep_factor: bool = True
 
     def __post_init__(self):
         for name in ("tol_residual", "tol_increment"):
@@ -65,8 +69,9 @@ class NewtonSettings:
                 raise ValueError(f"Newton '{name}' = {v!r} is not allowed: must be a number > 0")
         if not isinstance(self.max_iterations, int) or self.max_iterations < 1:
             raise ValueError(f"Newton 'max_iterations' = {self.max_iterations!r} is not allowed: must be an integer >= 1")
-        if not isinstance(self.reuse_factor, bool):
-            raise ValueError(f"Newton 'reuse_factor' = {self.reuse_factor!r} is not allowed: must be true or false")
+        for name in ("reuse_factor", "keep_factor"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"Newton '{name}' = {getattr(self, name)!r} is not allowed: must be true or false")
 
 
 class NewtonError(RuntimeError):
@@ -107,14 +112,14 @@ def get_scheme(name: str, **settings):
 def scheme_from_settings(settings: Mapping[str, Any]):
     """A scheme from flat settings (a case's [time] section): ``settings["scheme"]`` names it,
     the keys that match its dataclass fields (``beta``, ``gamma``, ``rho_inf``, …) configure
-    it, and ``tol_residual``, ``tol_increment``, ``max_iterations``, ``reuse_factor`` make its Newton settings.
+    it, and ``tol_residual``, ``tol_increment``, ``max_iterations``, ``reuse_factor``, ``keep_factor`` make its Newton settings.
     Raises ValueError (KeyError for an unknown name) naming the bad value."""
     name = settings["scheme"]
     if name not in SCHEMES:
         raise KeyError(f"time scheme {name!r} is unknown: allowed are {', '.join(sorted(SCHEMES))}")
     cls = SCHEMES[name]
     newton = NewtonSettings(**{k: settings[k] for k in ("tol_residual", "tol_increment", "max_iterations",
-                                                        "reuse_factor") if k in settings})
+                                                        "reuse_factor", "keep_factor") if k in settings})
     own = {f.name: settings[f.name] for f in dataclasses.fields(cls) if f.name != "newton" and f.name in settings}
     return cls(newton=newton, **own)
 

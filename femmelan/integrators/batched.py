@@ -95,9 +95,9 @@ def _cable_pass(U, geo, ell, qp, gp, gm, tmp):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _cable_elements(geo, H, ell, kc, qp, P, gp, gm, res, band, b, kd):
-    """The element loop of :func:`femmelan.model.kernels.add_cable_terms` per lane (with the
-    band), adding to ``res`` (n, L), ``band`` (n, kd+1, L) and writing ``b`` (n, 2, L)."""
+def _cable_elements(geo, H, ell, kc, qp, P, gp, gm, res, band, b, kd, with_band):
+    """The element loop of :func:`femmelan.model.kernels.add_cable_terms` per lane, adding to
+    ``res`` (n, L) and (``with_band``) ``band`` (n, kd+1, L), writing ``b`` (n, 2, L)."""
     N, Ns, wr, he, yp, xi, pos = geo[0], geo[1], geo[2], geo[3], geo[4], geo[5], geo[6]
     n_el, n_q = yp.shape
     L = res.shape[1]
@@ -169,7 +169,7 @@ def _cable_elements(geo, H, ell, kc, qp, P, gp, gm, res, band, b, kd):
                     re[a, m] += co[0, m] * dp[a, m] + co[1, m] * dm[a, m]
                     be[0, a, m] += co[2, m] * dp[a, m]
                     be[1, a, m] += co[3, m] * dm[a, m]
-            for bb in range(4):
+            for bb in range(4 if with_band else 0):
                 wb = _W[bb]
                 tb = _T[bb]
                 for a in range(bb + 1):
@@ -194,6 +194,8 @@ def _cable_elements(geo, H, ell, kc, qp, P, gp, gm, res, band, b, kd):
                 res[i, m] += re[a, m]
                 b[i, 0, m] += be[0, a, m]
                 b[i, 1, m] += be[1, a, m]
+        if not with_band:
+            continue
         for a in range(8):
             scale[a] = h if pos[1 + a] % 2 == 1 else 1.0
         for j in range(8):
@@ -208,8 +210,10 @@ def _cable_elements(geo, H, ell, kc, qp, P, gp, gm, res, band, b, kd):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def batch_cable_terms(U, A, A_tan, rhs, slots, constrained, res, band, b, kcw, rnorm, work, rows, lr_w, kc_rows):
-    """Per lane: ``res = A U + Σᵣ lr_wᵣ rowsᵣ (rowsᵣ · U) + F_c(U) − rhs``, ``band = A_tan + K_c(U)``,
+def batch_cable_terms(U, A, A_tan, rhs, slots, constrained, res, band, b, kcw, rnorm, work, rows, lr_w, kc_rows,
+                      with_band):
+    """Per lane: ``res = A U + Σᵣ lr_wᵣ rowsᵣ (rowsᵣ · U) + F_c(U) − rhs``, ``band = A_tan + K_c(U)``
+    (if ``with_band``; else ``band`` is left as it is),
     the cable gradients ``b[:, :2]`` and weights ``kcw[:2]``, the constant rows ``rows`` (extra, n)
     after them in ``b`` with their weights ``kc_rows`` in ``kcw``, the hinged-end constraints, and
     ``rnorm[m] = ||res||₂``: :func:`femmelan.integrators.newton._assemble` (plain form, with the
@@ -246,7 +250,7 @@ def batch_cable_terms(U, A, A_tan, rhs, slots, constrained, res, band, b, kcw, r
             a = rows[r, i]
             for m in range(L):
                 res[i, m] += c[m] * a
-    for j in range(n):
+    for j in range(n if with_band else 0):
         for d in range(kd1):
             a = A_tan[j, d]
             for m in range(L):
@@ -256,7 +260,7 @@ def batch_cable_terms(U, A, A_tan, rhs, slots, constrained, res, band, b, kcw, r
             kcw[i, m] = k_cable
     if H != 0.0 or k_cable != 0.0:
         _cable_pass(U, geo, ell, qp, gp, gm, tmp)
-        _cable_elements(geo, H, ell, k_cable, qp, P, gp, gm, res, band, b, kd)
+        _cable_elements(geo, H, ell, k_cable, qp, P, gp, gm, res, band, b, kd, with_band)
     else:
         b[:, :, :] = 0.0
     for r in range(rows.shape[0]):
@@ -272,6 +276,8 @@ def batch_cable_terms(U, A, A_tan, rhs, slots, constrained, res, band, b, kcw, r
         for r in range(b.shape[1]):
             for m in range(L):
                 b[i, r, m] = 0.0
+        if not with_band:
+            continue
         for d in range(kd):
             for m in range(L):
                 band[i, d, m] = 0.0

@@ -45,8 +45,8 @@ import numpy as np
 from ..linalg import LinearWorkspace
 from ..model import assembly
 from . import batched, loop
-from .lanes import DONE, FAILED, ROWS, RUNNING, STOPPED, run_lanes
-from .newton import _assemble
+from .lanes import DONE, FAILED, FL, ROWS, RUNNING, STOPPED, run_lanes
+from .newton import KEEP_PERIOD, _assemble
 from .watch import watch_rows, watch_table
 
 __all__ = ["Ensemble", "Members", "WIDTHS", "MIN_FILL", "RUNNING", "DONE", "STOPPED", "FAILED", "run_lanes"]
@@ -71,7 +71,10 @@ class Members:
     completed steps, the most in one step, those of the last step; the criterion's watch
     ``max_theta``, ``max_w`` [m or rad] and ``onset`` [s] (NaN: not yet) with the member's
     ``level`` [rad] and ``stop`` (leave once it fires); ``samples`` (M, n): ``U`` of the step
-    ``sample_step`` (-1: none waiting) for the caller's monitors.
+    ``sample_step`` (-1: none waiting) for the caller's monitors; ``keep`` (M, 4) and ``anchor``
+    (M, n): the Newton factor kept across steps after the last completed step (the
+    ``keep`` and ``anchor`` of :func:`~femmelan.integrators.newton.newton_solve`), which a run
+    continued from the member takes over.
     """
 
     U: np.ndarray
@@ -88,6 +91,8 @@ class Members:
     stop: np.ndarray
     samples: np.ndarray
     sample_step: np.ndarray
+    keep: np.ndarray
+    anchor: np.ndarray
 
     @classmethod
     def start(cls, states, levels, stops, n_theta: int, n_w: int, n_onset: int) -> "Members":
@@ -100,11 +105,13 @@ class Members:
                    failure=np.zeros(M, np.int64), iterations=np.zeros((M, 3), np.int64),
                    max_theta=np.zeros((M, n_theta)), max_w=np.zeros((M, n_w)), onset=np.full((M, n_onset), np.nan),
                    level=np.asarray(levels, float).copy(), stop=np.asarray(stops, np.bool_).copy(),
-                   samples=np.zeros((M, states[0].U.size)), sample_step=np.full(M, -1, np.int64))
+                   samples=np.zeros((M, states[0].U.size)), sample_step=np.full(M, -1, np.int64),
+                   keep=np.zeros((M, 4), np.int64), anchor=np.zeros((M, states[0].U.size)))
 
     def _tuple(self, queue):
         return (self.U, self.V, self.A, self.step, self.status, self.iterations, self.max_theta, self.max_w,
-                self.onset, self.level, self.stop, self.failure, queue, self.samples, self.sample_step)
+                self.onset, self.level, self.stop, self.failure, queue, self.samples, self.sample_step, self.keep,
+                self.anchor)
 
     def watch_initial(self, P_theta, P_w, horizon: float) -> None:
         """The criterion's watch of the initial states at their time (``step · dt`` = 0), as
@@ -177,6 +184,7 @@ class Ensemble:
         # smallest distance of two sampled steps (their gcd) keep at most one sample per member
         self._max_ticks = 2 * math.gcd(max(int(sample_every), 0), max(int(output_every), 0))
         self._n, self._kd1, self._rank = model.space.n_dofs, first.A.shape[1], rank
+        self._keep_period = int(first.keep[KEEP_PERIOD])  # the factor kept across steps, as the single run's
         self._plain = stages.size == 1 and not first.discrete_gradient and _cables_only(model.slots)
         self.batched = False  # decided by the self-check on the first run's states
 
@@ -185,14 +193,15 @@ class Ensemble:
         b = np.zeros((L, rank, n))
         b[:, assembly.RANK:] = self._rows  # constant: the lanes' assemblies write the cables' rows only
         lw = (np.full(L, -1, np.int64), np.zeros(L, np.int64), np.zeros(L, np.int64), np.zeros(L, np.int64),
-              np.zeros((L, 6)), np.zeros((L, ROWS, n)), np.zeros((L, n, kd1)), b, np.zeros((L, rank)))
+              np.zeros((L, FL)), np.zeros((L, ROWS, n)), np.zeros((L, n, kd1)), b, np.zeros((L, rank)),
+              np.zeros((L, 4), np.int64), np.zeros((L, n)))
         lin = LinearWorkspace(n, kd1 - 1, rank)
         bw = (np.zeros((n, L)), np.zeros((n, L)), np.zeros((n, L)), np.zeros((n, kd1, L)), np.zeros((n, rank, L)),
               np.zeros((rank, L)), np.zeros(L), np.zeros((n, kd1, L)), np.zeros((n, rank + 1, L)),
               np.zeros(L, np.bool_), np.zeros((rank, rank + 1, L)), np.zeros((rank, rank + 1)), np.zeros((rank, L)),
               np.zeros(L, np.int64), (lin.chol, lin.lu, lin.ipiv, lin.rhs_t, lin.ints, lin.chars, lin.pivot_row),
               np.zeros((n, rank + 1)), batched.cable_work(self._shared[10], L), np.zeros((n, kd1)),
-              np.zeros(L, np.bool_), np.zeros(L, np.bool_), np.zeros((n, kd1, L)))
+              np.zeros(L, np.bool_), np.zeros(L, np.bool_), np.zeros((n, kd1, L)), np.zeros(L, np.bool_))
         return lw, bw
 
     def _self_check(self, members: Members) -> bool:
@@ -215,7 +224,7 @@ class Ensemble:
         got = [np.zeros((n, L)), np.zeros((n, self._kd1, L)), np.zeros((n, rank, L)), np.zeros((rank, L)),
                np.zeros(L)]
         batched.batch_cable_terms(np.ascontiguousarray(U.T), A, A_tan, np.ascontiguousarray(rhs.T), slots,
-                                  constrained, *got, batched.cable_work(slots, L), self._rows, lr_w, kc_rows)
+                                  constrained, *got, batched.cable_work(slots, L), self._rows, lr_w, kc_rows, True)
         same = (np.array_equal(got[0].T, want[0]) and np.array_equal(np.transpose(got[1], (2, 0, 1)), want[1])
                 and np.array_equal(np.transpose(got[2], (2, 1, 0)), want[2]) and np.array_equal(got[3].T, want[3])
                 and np.array_equal(got[4], want[4]))
@@ -235,6 +244,7 @@ class Ensemble:
         last completed step, for the caller to finish).  ``ticks``: passes per compiled call;
         ``on_samples(members)`` after each call when a sampled state is waiting
         (``sample_step >= 0``; the callee resets it to -1)."""
+        members.keep[:, KEEP_PERIOD] = self._keep_period
         if self._plain and not self.batched and members.status.size:
             self.batched = self._self_check(members)
         ticks = ticks or max(16, 400_000 // self._n)

@@ -10,7 +10,14 @@ it in the next pass.  The data travel as tuples: ``mb`` the members (see
 :meth:`Members._tuple <femmelan.integrators.ensemble.Members>`), ``sh`` what all lanes
 share (scheme, bands, slots, tolerances, projections), ``lw`` the lanes' own arrays
 (member, stage, iteration, Newton norms, work rows, per-lane system) and ``bw`` the
-lane-innermost arrays of the batched assembly and solve.
+lane-innermost arrays of the batched assembly and solve.  The Newton factor a member keeps
+across steps (:func:`~femmelan.integrators.newton.newton_solve`'s ``keep`` and anchor) travels
+with it: a lane works on its copy (``lw[9]``, ``lw[10]``), commits it with each completed step
+and rebuilds the factor from the anchor when a member enters the lane (:func:`_build`).
+
+The lanes' functions are one module because they are one state machine over shared layouts
+(``mb``, ``sh``, ``lw``, ``bw``) that mirrors :func:`~femmelan.integrators.newton.newton_solve`
+test by test, in its order: split, the mirror could no longer be read against its original.
 """
 
 from __future__ import annotations
@@ -22,8 +29,9 @@ import numba as nb
 from ..linalg import SINGULAR, _band_solve, dot
 from ..model.assembly import RANK
 from . import batched, batched_linalg, forcing, loop
-from .newton import (CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble, may_reuse_factor,
-                     quadratic_stop, reuses_factor)
+from .newton import (CONVERGED, KEEP_ANCHORED, KEEP_BUILT, KEEP_COOLDOWN, KEEP_COOLDOWN_LEFT, KEEP_MAX_SOLVES,
+                     KEEP_PERIOD, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble, _factor_anchor, chord_holds,
+                     linear_stop, may_reuse_factor, quadratic_stop, reuses_factor, start_step)
 from .watch import watch_rows
 
 __all__ = ["run_lanes", "RUNNING", "DONE", "STOPPED", "FAILED", "ROWS"]
@@ -33,6 +41,12 @@ RUNNING, DONE, STOPPED, FAILED = 0, 1, 2, 3
 #: a lane's work rows: stage start and end state, predictor, right-hand side, residual, midpoint, scratch
 _U0, _V0, _A0, _U1, _V1, _A1, _UP, _RHS, _RES, _MID, _SCR = range(11)
 ROWS = 11
+#: a lane's Newton numbers ``lw[4]``: f_ref, the last two increments, the residuals of the iterate
+#: and the one before, a new factor of this stage (within-step reuse), and for the factor kept
+#: across steps: the lane's ``chol`` holds the anchor's, the last increment was a chord step on
+#: it, the stage began on it, it is to be rebuilt from the anchor before the first assembly
+FL = 10
+_FREF, _INC, _INC_PREV, _RN, _FACTORED, _RN_BEFORE, _HAVE, _CHORD_LAST, _HAD, _BUILD = range(FL)
 
 
 @nb.njit(cache=True)
@@ -59,6 +73,58 @@ def _begin(ln, sh, lw):
     it[ln] = 0
 
 
+@nb.njit(cache=True, inline="always")
+def _keeps(sh, keep) -> bool:
+    """Whether the lane's member keeps its factor across steps (as :func:`~femmelan.integrators.newton.newton_solve`:
+    an anchor period, the plain form, no algebraic DOFs)."""
+    return keep[KEEP_PERIOD] > 0 and not sh[15] and sh[25].size == 0
+
+
+@nb.njit(cache=True)
+def _enter_kept(ln, step, sh, lw):
+    """:func:`~femmelan.integrators.newton.newton_solve`'s entry for the factor kept across
+    steps (after :func:`~femmelan.integrators.newton.start_step`), on the lane's copy of its
+    member's state (``lw[9]``, ``lw[10]``): the cooldown counted down, or the anchor's factor
+    taken (rebuilt first, :func:`_build`, when the lane's ``chol`` does not hold it)."""
+    fl, keep = lw[4], lw[9][ln]
+    fl[ln, _HAVE] = fl[ln, _CHORD_LAST] = fl[ln, _HAD] = fl[ln, _BUILD] = 0.0
+    if not _keeps(sh, keep):
+        return
+    start_step(keep, step)
+    if keep[KEEP_COOLDOWN_LEFT] > 0:
+        keep[KEEP_COOLDOWN_LEFT] -= 1
+        keep[KEEP_ANCHORED] = 0
+        keep[KEEP_BUILT] = 0
+    elif keep[KEEP_ANCHORED] == 1:
+        if keep[KEEP_BUILT] == 0:
+            fl[ln, _BUILD] = 1.0
+        else:
+            fl[ln, _HAVE] = fl[ln, _HAD] = 1.0
+
+
+@nb.njit(cache=True)
+def _build(ln, sh, lw, bw):
+    """The anchor's factor into the lane's ``chol`` (:func:`~femmelan.integrators.newton._factor_anchor`,
+    the scalar kernels: the single run's bits), if :func:`_enter_kept` asked for it."""
+    fl = lw[4]
+    if fl[ln, _BUILD] == 0.0:
+        return
+    fl[ln, _BUILD] = 0.0
+    stages, As, A_tans, constrained, slots = sh[4], sh[2], sh[3], sh[9], sh[10]
+    keep, anchor, w, chol1 = lw[9][ln], lw[10][ln], lw[5][ln], bw[17]
+    j = stages[lw[1][ln]]
+    built = _factor_anchor(anchor, As[j], A_tans[j], w[_RHS], slots, constrained, w[_RES], lw[6][ln], lw[7][ln],
+                           lw[8][ln], w[_MID], w[_SCR], sh[22][j], sh[25], sh[6], chol1, bw[14][6])
+    keep[KEEP_BUILT] = keep[KEEP_ANCHORED] = 1 if built else 0
+    if built:
+        chol = bw[7]
+        n, kd1 = chol1.shape
+        for i in range(n):
+            for d in range(kd1):
+                chol[i, d, ln] = chol1[i, d]
+        fl[ln, _HAVE] = fl[ln, _HAD] = 1.0
+
+
 @nb.njit(cache=True)
 def _start_step(ln, mb, sh, lw):
     m = lw[0][ln]
@@ -69,6 +135,7 @@ def _start_step(ln, mb, sh, lw):
     w[_V0, :] = mb[1][m]
     w[_A0, :] = mb[2][m]
     _begin(ln, sh, lw)
+    _enter_kept(ln, mb[3][m], sh, lw)
 
 
 @nb.njit(cache=True)
@@ -83,6 +150,9 @@ def _load(ln, mb, sh, lw) -> bool:
         lw[0][ln] = -1
         return False
     lw[0][ln] = q
+    lw[9][ln, :] = mb[15][q]  # the member's factor state after its last completed step
+    lw[9][ln, KEEP_BUILT] = 0  # not in this lane's chol
+    lw[10][ln, :] = mb[16][q]
     _start_step(ln, mb, sh, lw)
     return True
 
@@ -113,6 +183,8 @@ def _finish_step(ln, mb, sh, lw):
     U[m, :] = U1
     V[m, :] = V1
     A[m, :] = A1
+    mb[15][m, :] = lw[9][ln]  # the factor kept across steps, as the step left it
+    mb[16][m, :] = lw[10][ln]
     step[m] += 1
     iters[m, 0] += its
     iters[m, 1] = max(iters[m, 1], its)
@@ -139,6 +211,10 @@ def _converged(ln, mb, sh, lw):
     s = stage[ln]
     w = work[ln]
     its[ln] += it[ln]
+    keep = lw[9][ln]
+    if lw[4][ln, _HAD] != 0.0 and it[ln] >= KEEP_MAX_SOLVES:  # the anchor has aged (newton_solve)
+        keep[KEEP_ANCHORED] = 0
+        keep[KEEP_BUILT] = 0
     loop.correct(kind, params[stages[s]], stage_dt[s], w[_U0], w[_V0], w[_A0], w[_U1], w[_V1], w[_A1], w[_UP])
     if s + 1 < stages.size:
         stage[ln] = s + 1
@@ -156,8 +232,11 @@ def _accepts_unassembled(ln, sh, lw) -> bool:
     :func:`~femmelan.integrators.newton.newton_solve` accepts it (the plain form, no
     algebraic DOFs: :func:`~femmelan.integrators.newton.quadratic_stop`)."""
     fl = lw[4]
-    return (not sh[15] and sh[25].size == 0 and lw[2][ln] >= 2
-            and quadratic_stop(fl[ln, 3], fl[ln, 1], fl[ln, 2], sh[12], sh[13]))
+    if sh[15] or sh[25].size or lw[2][ln] < 2:
+        return False
+    if fl[ln, _CHORD_LAST] != 0.0:
+        return linear_stop(fl[ln, 3], fl[ln, 1], fl[ln, 2], sh[12], sh[13])
+    return quadratic_stop(fl[ln, 3], fl[ln, 1], fl[ln, 2], sh[12], sh[13])
 
 
 @nb.njit(cache=True)
@@ -192,7 +271,20 @@ def _may_reuse(ln, sh, lw) -> bool:
     :func:`~femmelan.integrators.newton.may_reuse_factor`); it does if its residual then shows
     the quadratic end game (:func:`~femmelan.integrators.newton.reuses_factor`, after :func:`_check`)."""
     fl = lw[4]
-    return sh[31] and not sh[15] and may_reuse_factor(fl[ln, 4] != 0.0, fl[ln, 1], fl[ln, 2])
+    return (sh[31] and not sh[15] and not _keeps(sh, lw[9][ln])
+            and may_reuse_factor(fl[ln, 4] != 0.0, fl[ln, 1], fl[ln, 2]))
+
+
+@nb.njit(cache=True)
+def _chord_gate(ln, chord, sh, lw) -> bool:
+    """Whether the lane's chord step on its kept factor goes on after :func:`_check` (from
+    its second iteration, :func:`~femmelan.integrators.newton.chord_holds`); if not, the
+    cooldown starts and the iteration is a full one."""
+    fl = lw[4]
+    if chord and lw[2][ln] > 0 and not chord_holds(fl[ln, 3], fl[ln, 5], sh[12]):
+        lw[9][ln, KEEP_COOLDOWN_LEFT] = KEEP_COOLDOWN
+        return False
+    return chord
 
 
 @nb.njit(cache=True)
@@ -203,17 +295,22 @@ def _assemble_lane(ln, mb, sh, lw, bw) -> bool:
     stages, As, A_tans, constrained, slots, tol_inc, dg = sh[4], sh[2], sh[3], sh[9], sh[10], sh[13], sh[15]
     stage, fl, work, band, b, kc = lw[1], lw[4], lw[5], lw[6], lw[7], lw[8]
     res_t, band_s, Bt, kcw = bw[2], bw[3], bw[4], bw[5]
+    _build(ln, sh, lw, bw)
     j = stages[stage[ln]]
     w = work[ln]
     likely = fl[ln, 1] <= tol_inc
     may = _may_reuse(ln, sh, lw)
+    chord = fl[ln, _HAVE] != 0.0
     rnorm = _assemble(w[_U0], w[_U1], As[j], A_tans[j], w[_RHS], slots, constrained, w[_RES], band[ln], b[ln],
-                      kc[ln], dg, w[_MID], w[_SCR], not (likely or may), sh[22][j], sh[25], sh[6])
+                      kc[ln], dg, w[_MID], w[_SCR], not (likely or may or chord), sh[22][j], sh[25], sh[6])
     if not _check(ln, rnorm, mb, sh, lw):
         return False
     reuse = reuses_factor(may, fl[ln, 3], fl[ln, 5], sh[12])  # _check stored ||R|| / f_ref
-    bw[19][ln] = reuse
-    if (likely or may) and not reuse:
+    banded = not (likely or may or chord)
+    chord = _chord_gate(ln, chord, sh, lw)
+    fl[ln, _CHORD_LAST] = 1.0 if chord else 0.0
+    bw[19][ln] = reuse or chord
+    if not banded and not (reuse or chord):
         _assemble(w[_U0], w[_U1], As[j], A_tans[j], w[_RHS], slots, constrained, w[_RES], band[ln], b[ln], kc[ln],
                   dg, w[_MID], w[_SCR], True, sh[22][j], sh[25], sh[6])
     scale = -2.0 if dg else -1.0
@@ -238,20 +335,46 @@ def _assemble_batched(mb, sh, lw, bw, need) -> None:
     member, work = lw[0], lw[5]
     Ut, rhst, res_t, band_s, Bt, kcw, rnorm, cw = bw[0], bw[1], bw[2], bw[3], bw[4], bw[5], bw[6], bw[16]
     n, L = Ut.shape
+    banded = False  # some lane's iteration is a full one: the pass assembles the tangent bands
+    for ln in range(L):
+        if member[ln] >= 0:
+            _build(ln, sh, lw, bw)
+            banded = banded or lw[4][ln, _HAVE] == 0.0
     for i in range(n):
         for m in range(L):
             busy = member[m] >= 0
             Ut[i, m] = work[m, _U1, i] if busy else 0.0
             rhst[i, m] = work[m, _RHS, i] if busy else 0.0
     batched.batch_cable_terms(Ut, sh[2][0], sh[3][0], rhst, sh[10], sh[9], res_t, band_s, Bt, kcw, rnorm, cw, sh[28],
-                              sh[22][0], sh[29][0])
+                              sh[22][0], sh[29][0], banded)
     for ln in range(L):
         may = member[ln] >= 0 and _may_reuse(ln, sh, lw)  # before the tests: a converged lane moves on
+        chord = member[ln] >= 0 and lw[4][ln, _HAVE] != 0.0
         need[ln] = member[ln] >= 0 and _check(ln, rnorm[ln], mb, sh, lw)
-        bw[19][ln] = need[ln] and reuses_factor(may, lw[4][ln, 3], lw[4][ln, 5], sh[12])
+        if need[ln]:
+            chord = _chord_gate(ln, chord, sh, lw)
+            lw[4][ln, _CHORD_LAST] = 1.0 if chord else 0.0
+        bw[19][ln] = need[ln] and (reuses_factor(may, lw[4][ln, 3], lw[4][ln, 5], sh[12]) or chord)
+        if need[ln] and not banded and not bw[19][ln]:  # a chord refused by its gate: the lane's tangent band
+            _lane_band(ln, sh, lw, bw)
         if need[ln]:
             for i in range(n):
                 res_t[i, ln] *= -1.0
+
+
+@nb.njit(cache=True)
+def _lane_band(ln, sh, lw, bw) -> None:
+    """Lane ``ln``'s tangent band at its iterate by the scalar kernels (the batched one's bits:
+    the ensemble's self-check) into the lanes' bands, for a pass that assembled none."""
+    stages, As, A_tans, constrained, slots = sh[4], sh[2], sh[3], sh[9], sh[10]
+    j = stages[lw[1][ln]]
+    w, band_s, bl = lw[5][ln], bw[3], lw[6][ln]
+    _assemble(w[_U0], w[_U1], As[j], A_tans[j], w[_RHS], slots, constrained, w[_SCR], bl, lw[7][ln], lw[8][ln],
+              sh[15], w[_MID], w[_RES], True, sh[22][j], sh[25], sh[6])
+    n, kd1 = bl.shape
+    for i in range(n):
+        for d in range(kd1):
+            band_s[i, d, ln] = bl[i, d]
 
 
 @nb.njit(cache=True)
@@ -259,10 +382,11 @@ def _solve(need, bw) -> None:
     """The Newton systems of the lanes with ``need`` (each as :func:`femmelan.linalg.factor_solve_lowrank`,
     or with ``reuse`` its band's factorization of the last solve, as :func:`femmelan.linalg.solve_lowrank_factored`),
     lanes innermost; lane m's increment is then ``R[:, 0, m] − Σᵢ z[i, m] R[:, i + 1, m]``.  ``ok[m]``: the
-    lane's factor is a Cholesky one (reusable)."""
+    lane's factor is a Cholesky one (reusable).  A lane with ``hold`` and no system keeps its factor
+    (its member's, kept across steps) through a factorization of the others."""
     res_t, band_s, Bt, kcw = bw[2], bw[3], bw[4], bw[5]
-    chol, R, ok, acc, small, z, status, lu_work, rhs1, band1, reuse, kept = \
-        bw[7], bw[8], bw[9], bw[10], bw[11], bw[12], bw[13], bw[14], bw[15], bw[17], bw[19], bw[20]
+    chol, R, ok, acc, small, z, status, lu_work, rhs1, band1, reuse, kept, hold = \
+        bw[7], bw[8], bw[9], bw[10], bw[11], bw[12], bw[13], bw[14], bw[15], bw[17], bw[19], bw[20], bw[21]
     n, kd1, L = chol.shape
     kd = kd1 - 1
     rank = Bt.shape[1]
@@ -284,6 +408,8 @@ def _solve(need, bw) -> None:
             else:  # a lane without a system solves the identity: nothing grows there
                 if fresh:
                     for d in range(kd1):
+                        if hold[m]:  # the factor its member keeps across steps survives too
+                            kept[j, d, m] = chol[j, d, m]
                         chol[j, d, m] = 1.0 if d == kd else 0.0
                 for i in range(rank + 1):
                     R[j, i, m] = 0.0
@@ -294,6 +420,7 @@ def _solve(need, bw) -> None:
     for m in range(L):
         if need[m] and reuse[m]:
             ok[m] = True
+        if (need[m] and reuse[m]) or (hold[m] and not need[m]):
             if fresh:
                 for j in range(n):
                     for d in range(kd1):
@@ -344,6 +471,8 @@ def run_lanes(ticks, mb, sh, lw, bw, use_batched, shrink_below):
         else:
             for ln in range(L):
                 need[ln] = member[ln] >= 0 and _assemble_lane(ln, mb, sh, lw, bw)
+        for ln in range(L):  # lanes without a system whose member keeps its factor in chol
+            bw[21][ln] = member[ln] >= 0 and not need[ln] and fl[ln, _HAVE] != 0.0
         _solve(need, bw)
         for ln in range(L):
             if not need[ln]:
@@ -353,6 +482,12 @@ def run_lanes(ticks, mb, sh, lw, bw, use_batched, shrink_below):
                 continue
             fl[ln, 4] = 1.0 if ok[ln] and not bw[19][ln] else 0.0  # a new Cholesky factor (one reuse each)
             U1 = work[ln, _U1]
+            keep = lw[9][ln]
+            if not bw[19][ln] and _keeps(sh, keep):  # a new factor: this iterate is the anchor (newton_solve)
+                fl[ln, _HAVE] = 1.0 if ok[ln] else 0.0
+                keep[KEEP_ANCHORED] = keep[KEEP_BUILT] = 1 if ok[ln] else 0
+                if ok[ln]:
+                    lw[10][ln, :] = U1
             inc = 0.0
             for i in range(n):
                 x = R[i, 0, ln]

@@ -32,7 +32,7 @@ from ..model.tension_kernels import _extrema, elastic_extrema
 from . import forcing
 from .base import NewtonError, State
 from .forcing import DISCRETE_GRADIENT, GENERALIZED_ALPHA, NEWMARK
-from .newton import CONVERGED, STATUS_TEXT, NewtonStepper, settle_algebraic, solve_in
+from .newton import CONVERGED, STATUS_TEXT, NewtonStepper, settle_algebraic, solve_in, start_step
 from .watch import watch_rows
 
 __all__ = ["NEWMARK", "GENERALIZED_ALPHA", "DISCRETE_GRADIENT", "advance", "chunk_data", "NON_FINITE_STATE",
@@ -197,6 +197,8 @@ def advance(n, step0, dt, U, V, A, kind, params, workspaces, stages, stage_dt, f
         D0, W0 = flow[0], flow[1]
         forcing.prime(kind, fc, U, V, t, False)  # the loads' start values at k·dt (if not those already)
         for s in range(stages.size):
+            start_step(workspaces[stages[s]][30], step0 + k)  # the factor kept across steps
+        for s in range(stages.size):
             h = stage_dt[s]
             j = stages[s]
             status, its = _stage(kind, params[j], workspaces[j], t, h, U0, V0, A0, U1, V1, A1, U_pred, rhs, mass,
@@ -302,6 +304,7 @@ class StagedStepper(NewtonStepper):
         if not carried:
             fc[11][2] = np.nan
         forcing.prime(self.kind, fc, U0, V0, state.t, not carried)
+        start_step(ws[30], state.step)
         status, its = _stage(self.kind, p, ws, state.t, self.dt, U0, V0, A0, U, V, A, U_pred, self._rhs, mass,
                              stiffness, constrained, fc)
         forcing.forget_time(self.model)

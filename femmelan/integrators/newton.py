@@ -15,8 +15,12 @@ import math
 import numba as nb
 import numpy as np
 
-from ..linalg import OK, SINGULAR, band_matvec_add, dot, factor_solve_lowrank, solve_lowrank_factored
+from ..linalg import OK, SINGULAR, dot, factor_solve_lowrank, solve_lowrank_factored
 from ..model import assembly
+from .newton_parts import (KEEP_ANCHORED, KEEP_BUILT, KEEP_COOLDOWN, KEEP_COOLDOWN_LEFT, KEEP_FOREVER,  # noqa: F401
+                           KEEP_MAX_SOLVES, KEEP_PERIOD, _assemble, _factor_anchor, _quadratic_regime,
+                           apply_constraints, chord_holds, linear_stop, may_reuse_factor, quadratic_stop,
+                           reuses_factor, start_step)
 
 CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT = 0, 1, 2, 3
 STATUS_TEXT = {
@@ -28,148 +32,9 @@ STATUS_TEXT = {
 
 
 @nb.njit(cache=True)
-def apply_constraints(constrained, res, band, b):
-    """Identity rows/columns, zero residual and zero cable gradients at constrained DOFs."""
-    n, kd1 = band.shape
-    kd = kd1 - 1
-    for i in constrained:
-        res[i] = 0.0
-        b[:, i] = 0.0
-        band[i, :kd] = 0.0
-        for d in range(1, kd + 1):
-            if i + d < n:
-                band[i + d, kd - d] = 0.0
-        band[i, kd] = 1.0
-
-
-@nb.njit(cache=True)
-def _reduced_discrete_gradient(U0, U, slots, res, band, bm, km, with_band, algebraic, mass, U_mid, scratch):
-    """The discrete gradient of a model with algebraic (massless) DOFs ``v``, added to ``res``.
-
-    The plain midpoint discrete gradient asks ``F̄_v(U₀, U₁) = 0`` on those rows, a condition
-    on the step's mean that lets ``v`` ring with period 2, undamped (|R(∞)| = 1 on the
-    algebraic part of a DAE), which every slackening hanger kicks.  Instead ``v₁`` is put
-    in equilibrium at the end of the step, ``F_v(U₁) = 0`` (rows ``½ F_v(U₁)``: the caller
-    doubles), and the other rows get a discrete gradient of the reduced energy
-    ``Π_red(d) = Π(d, v*(d))``:
-
-        G_d = F̄_d(U₀, U₁) + c 𝕄 ΔU,   c = F̄_v · Δv / (ΔUᵀ 𝕄 ΔU),
-
-    (𝕄 is zero on ``v``) so that ``G_d · Δd = F̄ · ΔU = Π(U₁) − Π(U₀)``: the energy is
-    conserved exactly, the correction is O(ΔU²), symmetric in ``U₀, U₁``.  The Newton
-    matrix is the tangent at ``U₁`` (exact on the ``v`` rows, O(ΔU) off on the deck rows,
-    where ``4𝕄/dt²`` dominates); the derivative of ``c`` is left out.
-    """
-    assembly.add_nonlinear_discrete_gradient(U0, U, slots, res)
-    power = 0.0
-    for i in algebraic:
-        power += res[i] * (U[i] - U0[i])
-    for i in range(U.size):
-        U_mid[i] = U[i] - U0[i]
-        scratch[i] = 0.0
-    band_matvec_add(mass, U_mid, scratch)
-    norm = dot(U_mid, scratch)
-    c = power / norm if norm > 0.0 else 0.0
-    for i in range(U.size):
-        res[i] += c * scratch[i]
-        scratch[i] = 0.0
-    assembly.add_nonlinear(U, slots, scratch, band, bm, km, with_band)
-    for i in algebraic:
-        res[i] = 0.5 * scratch[i]
-
-
-@nb.njit(cache=True)
-def _assemble(U0, U, A, A_tan, rhs, slots, constrained, res, band, b, kc, discrete_gradient, U_mid, scratch,
-              with_band, lr_w, algebraic, mass):
-    """Residual and (if ``with_band``) tangent band + low-rank vectors, constrained; returns ``||R||₂``.
-
-    Plain (``discrete_gradient`` False): ``R = A U + F_nl(U) − rhs``, tangent
-    ``A_tan + K_nl(U)`` with ``A_tan = A``.  Discrete gradient: ``R = A U + F̄_nl(U₀, U) − rhs``,
-    and the tangent is approximated by ``2 ∂R/∂U ≈ A_tan + K̄_nl`` with ``A_tan = 2A``:
-    ``K̄_nl`` is the midpoint tangent ``K_nl(Ū)``, ``Ū = (U₀ + U)/2``, for smooth terms and the
-    secant slope for the hangers' kink
-    (:func:`~femmelan.model.assembly.add_nonlinear_discrete_gradient_tangent`); the caller
-    doubles the residual in the solve.  With algebraic DOFs (``algebraic`` not empty: the
-    massless cables; ``mass`` the mass band) the discrete gradient is that of the reduced
-    energy, see :func:`_reduced_discrete_gradient`.
-    The rows of ``b`` beyond the model's :data:`~femmelan.model.assembly.RANK` are constant
-    low-rank parts of ``A`` (damping): ``A U`` includes ``Σ lr_w[r] b_r (b_r · U)`` and their
-    tangent weights are already in ``kc``.
-    """
-    for i in range(res.size):
-        res[i] = -rhs[i]
-    band_matvec_add(A, U, res)
-    for r in range(lr_w.size):
-        c = lr_w[r] * dot(b[assembly.RANK + r], U)
-        for i in range(res.size):
-            res[i] += c * b[assembly.RANK + r, i]
-    bm = b[:assembly.RANK]
-    km = kc[:assembly.RANK]
-    if with_band:
-        band[:, :] = A_tan
-    if discrete_gradient and algebraic.size:  # massless DOFs
-        _reduced_discrete_gradient(U0, U, slots, res, band, bm, km, with_band, algebraic, mass, U_mid, scratch)
-    elif discrete_gradient:
-        assembly.add_nonlinear_discrete_gradient(U0, U, slots, res)
-        if with_band:
-            for i in range(U.size):
-                U_mid[i] = 0.5 * (U0[i] + U[i])
-            assembly.add_nonlinear_discrete_gradient_tangent(U0, U, U_mid, slots, scratch, band, bm, km)
-    else:
-        assembly.add_nonlinear(U, slots, res, band, bm, km, with_band)
-    apply_constraints(constrained, res, band, b)
-    return math.sqrt(dot(res, res))
-
-
-@nb.njit(cache=True, inline="always")
-def _quadratic_regime(inc, inc_prev, tol_inc) -> bool:
-    """Whether the last two increments show Newton's quadratic regime: ``inc <= inc_prev / 10``
-    and the next increment's estimate ``inc³ / inc_prev² <= tol_inc``."""
-    return inc <= 0.1 * inc_prev and inc * inc * inc <= tol_inc * inc_prev * inc_prev
-
-
-@nb.njit(cache=True, inline="always")
-def quadratic_stop(rnorm_before, inc, inc_prev, tol_res, tol_inc) -> bool:
-    """Whether Newton may accept its current iterate (two increments behind it) without
-    assembling its residual: the iterate before passed the residual test
-    (``rnorm_before = ||R||₂ / f_ref <= tol_res``), the last increment passed the increment
-    test (``inc <= tol_inc``) and both show the quadratic regime (:func:`_quadratic_regime`).
-    The iterate is then the one the residual test would accept at the next assembly,
-    which it saves (one residual assembly per step); see :func:`newton_solve` for the
-    margins measured."""
-    return rnorm_before <= tol_res and inc <= tol_inc and _quadratic_regime(inc, inc_prev, tol_inc)
-
-
-@nb.njit(cache=True, inline="always")
-def may_reuse_factor(factored, inc, inc_prev) -> bool:
-    """Whether Newton's next iteration may solve with the factorization of the band of the one
-    before (a chord step on the band), so that it assembles the residual alone first: the
-    iteration before factored a new band by Cholesky (``factored``; one chord step per
-    factorization) and its increment shrank tenfold (after the first, always).  It does so
-    if that residual shows the quadratic end game (:func:`reuses_factor`), else it assembles
-    the tangent as full Newton does."""
-    return factored and inc <= 0.1 * inc_prev
-
-
-@nb.njit(cache=True, inline="always")
-def reuses_factor(may, rnorm, rnorm_before, tol_res) -> bool:
-    """Whether the iteration solves with the factor of the one before: it may
-    (:func:`may_reuse_factor`) and its iterate shows Newton's quadratic end game, where the
-    band of the iterate before is as good as a new one: its residual ``rnorm = ||R||₂ / f_ref``
-    passes the residual test or fell a thousandfold from the iterate before's
-    (``rnorm_before``).  Measured on the Tacoma case: the first increment ~4e-5 m (N = 64,
-    dt = 5 ms), the second (~2e-12 m) as with full Newton to three digits, whose accepted
-    iterate it matches to round-off of the state; the residual falls 1e-7 (at most 3e-7;
-    N = 512, dt = 10 ms: at most 2e-6) over the first iteration.  On steps whose first
-    increments are of metres (a = 10 m, dt = 50 ms, 32 elements; the residual falls
-    0.2 over the first iteration) a chord step there diverged, hence the test."""
-    return may and (rnorm <= tol_res or rnorm <= 1e-3 * rnorm_before)
-
-
-@nb.njit(cache=True)
 def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res, tol_inc, max_iter,
                  discrete_gradient, algebraic, mass, res, band, b, kc, dU, history, U_mid, scratch, lr_w,
-                 chol, lu, ipiv, rhs3, rhs_t, ints, chars, small, pivot_row, reuse_factor):
+                 chol, lu, ipiv, rhs3, rhs_t, ints, chars, small, pivot_row, reuse_factor, keep, anchor):
     """Newton's method in place on ``U``; returns ``(status, iterations)``.
 
     ``U0`` (the previous state) and ``A_tan`` serve the discrete-gradient form, see
@@ -206,27 +71,78 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
     with the band factorization of the iteration before (:func:`may_reuse_factor`,
     :func:`reuses_factor`): its assembly is the residual's (the cables' rank-two part comes
     fresh with it), not the tangent band's.
+    With an anchor period (``keep[KEEP_PERIOD]`` > 0; the same models) the band factorization
+    is kept *across steps*: the factor of the tangent band at the *anchor* (the iterate of
+    the last full Newton iteration that factored one by Cholesky, in ``anchor``) serves every
+    iteration after it, this step's and the next steps' (chord steps: the residual and the
+    cables' rank-two part fresh, the band old), while each chord's residual falls a
+    thousandfold (:func:`chord_holds`, checked from the second iteration of a step on) and
+    until :func:`start_step` drops it at a multiple of the period.  A chord step that fails
+    the gate makes the iteration a full one (a new anchor) and the next
+    :data:`KEEP_COOLDOWN` steps full Newton; a step begun on a kept factor that needed
+    :data:`KEEP_MAX_SOLVES` solves drops it (the anchor has aged: the next step begins with
+    a new tangent); a chord step is accepted by :func:`linear_stop`.
+    The factor's state is ``keep`` (:data:`KEEP_ANCHORED` …) and ``anchor``: whoever has them
+    can rebuild the factor (``keep[KEEP_BUILT]`` = 0: :func:`_factor_anchor`, bit for bit),
+    which the ensembles' lanes and a run continued from a member do.
     ``history[k] = (||R_k||₂ / f_ref, ||ΔU_k||_∞)`` (an accepted iterate's residual: NaN).
     """
+    stale = keep[KEEP_PERIOD] > 0 and algebraic.size == 0 and not discrete_gradient
+    have = False  # chol holds the factor of the anchor's band
+    if stale:
+        if keep[KEEP_COOLDOWN_LEFT] > 0:
+            keep[KEEP_COOLDOWN_LEFT] -= 1
+            keep[KEEP_ANCHORED] = 0
+            keep[KEEP_BUILT] = 0
+        elif keep[KEEP_ANCHORED] == 1:
+            if keep[KEEP_BUILT] == 0:
+                built = _factor_anchor(anchor, A, A_tan, rhs, slots, constrained, res, band, b, kc, U_mid, scratch,
+                                       lr_w, algebraic, mass, chol, pivot_row)
+                keep[KEEP_BUILT] = 1 if built else 0
+                keep[KEEP_ANCHORED] = keep[KEEP_BUILT]
+            have = keep[KEEP_BUILT] == 1
+    status, it = _iterate(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res, tol_inc, max_iter,
+                          discrete_gradient, algebraic, mass, res, band, b, kc, dU, history, U_mid, scratch, lr_w, chol,
+                          lu, ipiv, rhs3, rhs_t, ints, chars, small, pivot_row, reuse_factor, stale, have, keep, anchor)
+    if status != CONVERGED or (have and it >= KEEP_MAX_SOLVES):
+        keep[KEEP_ANCHORED] = 0
+        keep[KEEP_BUILT] = 0
+    return status, it
+
+
+@nb.njit(cache=True)
+def _iterate(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res, tol_inc, max_iter, discrete_gradient,
+             algebraic, mass, res, band, b, kc, dU, history, U_mid, scratch, lr_w, chol, lu, ipiv, rhs3, rhs_t, ints,
+             chars, small, pivot_row, reuse_factor, stale, have, keep, anchor):
+    """The iterations of :func:`newton_solve`; ``stale``: the factor is kept across steps
+    (``have``: ``chol`` holds the anchor's factor at the start)."""
     f_ref = max(force_scale, math.sqrt(dot(rhs, rhs)))
     inc = math.inf
     inc_prev = math.inf
     equilibria = 0  # consecutive iterates far inside the residual test (models with algebraic DOFs)
     plain = algebraic.size == 0 and not discrete_gradient
     factored = False  # chol holds the Cholesky factor of this call's last tangent band
+    chord_last = False  # the last increment was a chord step on the anchor's factor
     for it in range(max_iter + 1):
-        if plain and it >= 2 and quadratic_stop(history[it - 1, 0], inc, inc_prev, tol_res, tol_inc):
-            history[it, 0] = math.nan
-            history[it, 1] = math.nan
-            return CONVERGED, it
+        if plain and it >= 2:
+            if chord_last:
+                stop = linear_stop(history[it - 1, 0], inc, inc_prev, tol_res, tol_inc)
+            else:
+                stop = quadratic_stop(history[it - 1, 0], inc, inc_prev, tol_res, tol_inc)
+            if stop:
+                history[it, 0] = math.nan
+                history[it, 1] = math.nan
+                return CONVERGED, it
         # after an increment below tolerance convergence is likely: assemble the residual
         # alone first, and the tangent only if the test still fails
         quadratic = (algebraic.size > 0 and not discrete_gradient and math.isfinite(inc_prev)
                      and _quadratic_regime(inc, inc_prev, tol_inc))
         likely = inc <= tol_inc or quadratic
-        may = reuse_factor and plain and may_reuse_factor(factored, inc, inc_prev)
+        may = reuse_factor and plain and not stale and may_reuse_factor(factored, inc, inc_prev)
+        chord = have
+        with_band = not (likely or may or chord)
         rnorm = _assemble(U0, U, A, A_tan, rhs, slots, constrained, res, band, b, kc, discrete_gradient, U_mid,
-                          scratch, not (likely or may), lr_w, algebraic, mass) / f_ref
+                          scratch, with_band, lr_w, algebraic, mass) / f_ref
         history[it, 0] = rnorm
         history[it, 1] = math.nan
         if not math.isfinite(rnorm):
@@ -238,7 +154,10 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
         if equilibria >= 3:
             return CONVERGED, it
         reuse = may and reuses_factor(may, rnorm, history[it - 1, 0], tol_res)  # may: it >= 1
-        if (likely or may) and not reuse and it < max_iter:
+        if chord and it > 0 and not chord_holds(rnorm, history[it - 1, 0], tol_res):
+            chord = False  # the kept factor no longer contracts: a new one, and full Newton for a while
+            keep[KEEP_COOLDOWN_LEFT] = KEEP_COOLDOWN
+        if not with_band and not (reuse or chord) and it < max_iter:
             _assemble(U0, U, A, A_tan, rhs, slots, constrained, res, band, b, kc, discrete_gradient, U_mid, scratch,
                       True, lr_w, algebraic, mass)
         if it == max_iter:
@@ -246,15 +165,22 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
         scale = -2.0 if discrete_gradient else -1.0
         for i in range(res.size):
             res[i] *= scale
-        if reuse:
+        if reuse or chord:
             status = solve_lowrank_factored(chol, kc, b, res, dU, rhs3, small)
             factored = False  # one chord step per factorization
         else:
             status = factor_solve_lowrank(band, kc, b, res, dU, chol, lu, ipiv, rhs3, rhs_t, ints, chars, small,
                                           pivot_row)
             factored = status == OK
+            if stale:  # this iterate is the new anchor (or there is none: not positive definite)
+                have = factored
+                keep[KEEP_ANCHORED] = 1 if factored else 0
+                keep[KEEP_BUILT] = keep[KEEP_ANCHORED]
+                if factored:
+                    anchor[:] = U
         if status == SINGULAR:
             return SINGULAR_TANGENT, it
+        chord_last = chord
         inc_prev = inc
         inc = 0.0
         for i in range(U.size):
@@ -334,6 +260,29 @@ class NewtonSystem:
         self._algebraic = np.setdiff1d(model.massless_dofs, self._constrained).astype(np.int64)
         self._mass = np.ascontiguousarray(model.mass_band)
         self.total_iterations = 0
+        # the factor kept across steps (newton_solve): its state and the anchor [m, rad]
+        self.keep = np.zeros(4, dtype=np.int64)
+        self.keep[KEEP_PERIOD] = KEEP_FOREVER if settings.keep_factor else 0
+        self.anchor = np.zeros(n)
+
+    def keep_period(self, steps: int) -> None:
+        """Drop the factor kept across steps at every multiple of ``steps`` (the output rows'
+        period: a restart from a row repeats the run bit for bit), if the settings keep it;
+        0: keep none (the failure recovery's half steps)."""
+        self.keep[:] = 0
+        if self.settings.keep_factor:
+            self.keep[KEEP_PERIOD] = max(int(steps), 0)
+
+    def resume_kept(self, keep: np.ndarray, anchor: np.ndarray) -> None:
+        """Take over another system's factor kept across steps (its ``keep`` and ``anchor``,
+        e.g. an ensemble member's, :attr:`~femmelan.integrators.ensemble.Members.keep`): the
+        factor is rebuilt from the anchor at the next solve, bit for bit."""
+        if int(keep[KEEP_PERIOD]) != int(self.keep[KEEP_PERIOD]):
+            raise ValueError(f"kept factor: anchor period {int(keep[KEEP_PERIOD])} steps is not this system's "
+                             f"{int(self.keep[KEEP_PERIOD])}")
+        self.keep[:] = keep
+        self.keep[KEEP_BUILT] = 0
+        self.anchor[:] = anchor
 
     @property
     def workspace(self) -> tuple:
@@ -341,7 +290,7 @@ class NewtonSystem:
         s, m = self.settings, self.model
         return (self.A, self.A_tan, m.slots, self._constrained, m.force_scale, s.tol_residual, s.tol_increment,
                 s.max_iterations, self.discrete_gradient, self._algebraic, self._mass, *self._arrays, self.history,
-                *self._mid, self._lr_w, *self._work, bool(s.reuse_factor))
+                *self._mid, self._lr_w, *self._work, bool(s.reuse_factor), self.keep, self.anchor)
 
     def solve(self, U0, U, rhs, *, step: int, t: float, dt: float) -> int:
         """Newton on ``U`` (in place) for the step ``step`` from ``t`` [s]; returns the iterations."""
@@ -359,7 +308,7 @@ def solve_in(U0, U, rhs, ws):
     """:func:`newton_solve` with the workspace tuple of :attr:`NewtonSystem.workspace`."""
     return newton_solve(U0, U, ws[0], ws[1], rhs, ws[2], ws[3], ws[4], ws[5], ws[6], ws[7], ws[8], ws[9], ws[10],
                         ws[11], ws[12], ws[13], ws[14], ws[15], ws[16], ws[17], ws[18], ws[19], ws[20], ws[21],
-                        ws[22], ws[23], ws[24], ws[25], ws[26], ws[27], ws[28], ws[29])
+                        ws[22], ws[23], ws[24], ws[25], ws[26], ws[27], ws[28], ws[29], ws[30], ws[31])
 
 
 @nb.njit(cache=True)

@@ -65,6 +65,9 @@ class FERun(Run):
         self.rejections: list[Rejection] = []
         self.on_reject = None
         self.start_state: State | None = None  # the state a restart continues from
+        #: (keep, anchor) of the Newton factor kept across steps that a run continued from an
+        #: ensemble's member takes over (see NewtonSystem.resume_kept); None: its own
+        self.kept_factor: tuple | None = None
         self._steppers: dict[int, object] = {}
         self.initial = checked(validated_initial_state, case, self.model)
 
@@ -106,7 +109,13 @@ class FERun(Run):
     def _stepper(self, level: int):
         """The stepper of size ``dt / 2**level`` (prepared once: ``prepare`` precomputes)."""
         if level not in self._steppers:
-            self._steppers[level] = self.scheme.prepare(self.model, self.dt / 2 ** level)
+            stepper = self.scheme.prepare(self.model, self.dt / 2 ** level)
+            for inner in loop._inner(stepper):  # the factor kept across steps: new at each row, none in recoveries
+                if hasattr(inner, "newton"):
+                    inner.newton.keep_period(self.every if level == 0 else 0)
+                    if level == 0 and self.kept_factor is not None and inner.newton.keep.any():
+                        inner.newton.resume_kept(*self.kept_factor)
+            self._steppers[level] = stepper
         return self._steppers[level]
 
     def _reject(self, err: NewtonError) -> None:

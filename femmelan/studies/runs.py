@@ -330,6 +330,7 @@ def _finish_single(case: Case, run_case: Case, members: Members, m: int, wall: f
 
     step = int(members.step[m])
     run = FERun(run_case)
+    run.kept_factor = (members.keep[m].copy(), members.anchor[m].copy())
     values = {"max_abs_theta_modal": members.max_theta[m].copy(), "max_abs_w_modal": members.max_w[m].copy(),
               "onset": members.onset[m].copy(), "newton": members.iterations[m, :2].copy(),
               "energy": np.full(3, math.nan), **validity.checkpoint()}
