@@ -26,7 +26,7 @@ import math
 
 import numba as nb
 
-from ..linalg import SINGULAR, _band_solve, dot
+from ..linalg import SINGULAR, _band_solve, band_cholesky, dot
 from ..model.assembly import RANK
 from . import batched, batched_linalg, forcing, loop
 from .newton import (CONVERGED, KEEP_ANCHORED, KEEP_BUILT, KEEP_COOLDOWN, KEEP_COOLDOWN_LEFT, KEEP_MAX_SOLVES,
@@ -47,6 +47,10 @@ ROWS = 11
 #: it, the stage began on it, it is to be rebuilt from the anchor before the first assembly
 FL = 10
 _FREF, _INC, _INC_PREV, _RN, _FACTORED, _RN_BEFORE, _HAVE, _CHORD_LAST, _HAD, _BUILD = range(FL)
+#: a batched pass assembles (factors) every lane's tangent band when more than 1/BANDED_PASS of its
+#: lanes make a full iteration (factor a new band); else those lanes' come from the scalar kernels,
+#: lane by lane
+BANDED_PASS = 4
 
 
 @nb.njit(cache=True)
@@ -335,11 +339,12 @@ def _assemble_batched(mb, sh, lw, bw, need) -> None:
     member, work = lw[0], lw[5]
     Ut, rhst, res_t, band_s, Bt, kcw, rnorm, cw = bw[0], bw[1], bw[2], bw[3], bw[4], bw[5], bw[6], bw[16]
     n, L = Ut.shape
-    banded = False  # some lane's iteration is a full one: the pass assembles the tangent bands
-    for ln in range(L):
+    full = 0  # lanes whose iteration is a full one (no kept factor): more than a quarter, and the
+    for ln in range(L):  # pass assembles every lane's band, else theirs come from the scalar kernels
         if member[ln] >= 0:
             _build(ln, sh, lw, bw)
-            banded = banded or lw[4][ln, _HAVE] == 0.0
+            full += lw[4][ln, _HAVE] == 0.0
+    banded = BANDED_PASS * full > L
     for i in range(n):
         for m in range(L):
             busy = member[m] >= 0
@@ -355,7 +360,7 @@ def _assemble_batched(mb, sh, lw, bw, need) -> None:
             chord = _chord_gate(ln, chord, sh, lw)
             lw[4][ln, _CHORD_LAST] = 1.0 if chord else 0.0
         bw[19][ln] = need[ln] and (reuses_factor(may, lw[4][ln, 3], lw[4][ln, 5], sh[12]) or chord)
-        if need[ln] and not banded and not bw[19][ln]:  # a chord refused by its gate: the lane's tangent band
+        if need[ln] and not banded and not bw[19][ln]:  # a full iteration in a pass without bands: its own band
             _lane_band(ln, sh, lw, bw)
         if need[ln]:
             for i in range(n):
@@ -378,21 +383,45 @@ def _lane_band(ln, sh, lw, bw) -> None:
 
 
 @nb.njit(cache=True)
+def _factor_lanes(need, bw) -> None:
+    """The bands of the lanes with ``need`` and no ``reuse`` factored one by one with the
+    scalar kernel (:func:`femmelan.linalg.band_cholesky`, the batched one's bits) into their
+    ``chol``; ``ok`` as :func:`~femmelan.integrators.batched_linalg.batch_cholesky` sets it."""
+    band_s, chol, ok, chol1, reuse, pivot_row = bw[3], bw[7], bw[9], bw[17], bw[19], bw[14][6]
+    n, kd1, L = chol.shape
+    for m in range(L):
+        if not need[m] or reuse[m]:
+            continue
+        for j in range(n):
+            for d in range(kd1):
+                chol1[j, d] = band_s[j, d, m]
+        ok[m] = band_cholesky(chol1, pivot_row)
+        for j in range(n):
+            for d in range(kd1):
+                chol[j, d, m] = chol1[j, d]
+
+
+@nb.njit(cache=True)
 def _solve(need, bw) -> None:
     """The Newton systems of the lanes with ``need`` (each as :func:`femmelan.linalg.factor_solve_lowrank`,
     or with ``reuse`` its band's factorization of the last solve, as :func:`femmelan.linalg.solve_lowrank_factored`),
     lanes innermost; lane m's increment is then ``R[:, 0, m] − Σᵢ z[i, m] R[:, i + 1, m]``.  ``ok[m]``: the
     lane's factor is a Cholesky one (reusable).  A lane with ``hold`` and no system keeps its factor
-    (its member's, kept across steps) through a factorization of the others."""
+    (its member's, kept across steps) through a factorization of the others.  Where at most
+    1/:data:`BANDED_PASS` of the lanes factor a new band, they do so one by one
+    (:func:`_factor_lanes`) and the other lanes' factors stay where they are."""
     res_t, band_s, Bt, kcw = bw[2], bw[3], bw[4], bw[5]
     chol, R, ok, acc, small, z, status, lu_work, rhs1, band1, reuse, kept, hold = \
         bw[7], bw[8], bw[9], bw[10], bw[11], bw[12], bw[13], bw[14], bw[15], bw[17], bw[19], bw[20], bw[21]
     n, kd1, L = chol.shape
     kd = kd1 - 1
     rank = Bt.shape[1]
-    fresh = False  # some lane factors a new band (else every lane's factor is kept: no factorization)
+    n_fresh = 0  # lanes that factor a new band (none: every lane's factor is kept, no factorization)
     for m in range(L):
-        fresh = fresh or (need[m] and not reuse[m])
+        n_fresh += need[m] and not reuse[m]
+    fresh = BANDED_PASS * n_fresh > L  # many: all lanes factored at once, else those lanes one by one
+    if not fresh and n_fresh:
+        _factor_lanes(need, bw)
     for j in range(n):
         for m in range(L):
             if need[m]:
