@@ -123,9 +123,9 @@ REFERENCE: dict[str, tuple[type, dict[str, tuple[str, str]]]] = {
                                "tangent every iteration (results differ at round-off)")),
         "keep_factor": ("-", ("Newton: the band factorization is kept across steps: chord steps on the tangent of "
                               "an earlier iterate while each residual falls a thousandfold, a new tangent where it "
-                              "does not (then full Newton for 8 steps) and at every output row; Newmark and "
-                              "generalized-alpha with inextensible hangers; false: a new tangent every step "
-                              "(results differ within the Newton tolerances)")),
+                              "does not (then full Newton for 8 steps), after a step that needed 3 solves and at "
+                              "every output row; Newmark and generalized-alpha with inextensible hangers; false: a "
+                              "new tangent every step (results differ within the Newton tolerances)")),
         "min_dt": ("s", ("smallest step of the failure recovery: a step Newton cannot complete is retried as two "
                          "half steps, recursively, down to min_dt (0: dt/64; >= dt: no retry)")),
     }),
