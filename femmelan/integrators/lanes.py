@@ -53,7 +53,7 @@ _FREF, _INC, _INC_PREV, _RN, _FACTORED, _RN_BEFORE, _HAVE, _CHORD_LAST, _HAD, _B
 BANDED_PASS = 4
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _begin(ln, sh, lw):
     """Predictor of the lane's current stage with the known part of its damping force (as
     :func:`~femmelan.integrators.loop._stage` makes them), the stage's weights of the constant
@@ -84,7 +84,7 @@ def _keeps(sh, keep) -> bool:
     return keep[KEEP_PERIOD] > 0 and not sh[15] and sh[25].size == 0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _enter_kept(ln, step, sh, lw):
     """:func:`~femmelan.integrators.newton.newton_solve`'s entry for the factor kept across
     steps (after :func:`~femmelan.integrators.newton.start_step`), on the lane's copy of its
@@ -129,7 +129,7 @@ def _build(ln, sh, lw, bw):
         fl[ln, _HAVE] = fl[ln, _HAD] = 1.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _start_step(ln, mb, sh, lw):
     m = lw[0][ln]
     lw[1][ln] = 0
@@ -142,7 +142,7 @@ def _start_step(ln, mb, sh, lw):
     _enter_kept(ln, mb[3][m], sh, lw)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _load(ln, mb, sh, lw) -> bool:
     """Give lane ``ln`` the next waiting member; False when none is left."""
     status, queue = mb[4], mb[12]
@@ -161,7 +161,7 @@ def _load(ln, mb, sh, lw) -> bool:
     return True
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _leave(ln, mb, lw, status, failure):
     m = lw[0][ln]
     mb[4][m] = status
@@ -169,7 +169,7 @@ def _leave(ln, mb, lw, status, failure):
     lw[0][ln] = -1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _finish_step(ln, mb, sh, lw):
     """The lane's step is complete: check it, store it, watch it, keep it for the caller if it
     is a sampled step (a multiple of ``sh[23]`` or ``sh[24]``); the member leaves
@@ -207,7 +207,7 @@ def _finish_step(ln, mb, sh, lw):
         _start_step(ln, mb, sh, lw)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _converged(ln, mb, sh, lw):
     """The lane's stage converged: correct it, then predict the next stage or finish the step."""
     kind, params, stages, stage_dt = sh[0], sh[1], sh[4], sh[5]
@@ -230,7 +230,7 @@ def _converged(ln, mb, sh, lw):
         _finish_step(ln, mb, sh, lw)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _accepts_unassembled(ln, sh, lw) -> bool:
     """Whether the lane's iterate is accepted without its assembly, as
     :func:`~femmelan.integrators.newton.newton_solve` accepts it (the plain form, no
@@ -243,7 +243,7 @@ def _accepts_unassembled(ln, sh, lw) -> bool:
     return quadratic_stop(fl[ln, 3], fl[ln, 1], fl[ln, 2], sh[12], sh[13])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _check(ln, rnorm, mb, sh, lw) -> bool:
     """Newton's tests after the lane's assembly (``rnorm = ||R||₂``), in the order of
     :func:`~femmelan.integrators.newton.newton_solve`: True if the lane goes on to a solve.
@@ -268,7 +268,7 @@ def _check(ln, rnorm, mb, sh, lw) -> bool:
     return True
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _may_reuse(ln, sh, lw) -> bool:
     """Whether the lane's next solve may reuse its band factorization, as
     :func:`~femmelan.integrators.newton.newton_solve` decides (``reuse_factor``, the plain form:
@@ -279,7 +279,7 @@ def _may_reuse(ln, sh, lw) -> bool:
             and may_reuse_factor(fl[ln, 4] != 0.0, fl[ln, 1], fl[ln, 2]))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _chord_gate(ln, chord, sh, lw) -> bool:
     """Whether the lane's chord step on its kept factor goes on after :func:`_check` (from
     its second iteration, :func:`~femmelan.integrators.newton.chord_holds`); if not, the
@@ -299,7 +299,8 @@ def _assemble_lane(ln, mb, sh, lw, bw) -> bool:
     stages, As, A_tans, constrained, slots, tol_inc, dg = sh[4], sh[2], sh[3], sh[9], sh[10], sh[13], sh[15]
     stage, fl, work, band, b, kc = lw[1], lw[4], lw[5], lw[6], lw[7], lw[8]
     res_t, band_s, Bt, kcw = bw[2], bw[3], bw[4], bw[5]
-    _build(ln, sh, lw, bw)
+    if fl[ln, _BUILD] != 0.0:
+        _build(ln, sh, lw, bw)
     j = stages[stage[ln]]
     w = work[ln]
     likely = fl[ln, 1] <= tol_inc
