@@ -30,8 +30,9 @@ from ..linalg import SINGULAR, _band_solve, band_cholesky, dot
 from ..model.assembly import RANK
 from . import batched, batched_linalg, forcing, loop
 from .newton import (CONVERGED, KEEP_ANCHORED, KEEP_BUILT, KEEP_COOLDOWN, KEEP_COOLDOWN_LEFT, KEEP_MAX_SOLVES,
-                     KEEP_PERIOD, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble, _factor_anchor, chord_holds,
-                     linear_stop, may_reuse_factor, quadratic_stop, reuses_factor, start_step)
+                     KEEP_PERIOD, KEPT_READY, KEPT_TO_BUILD, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT, _assemble,
+                     _factor_anchor, chord_holds, kept_at_entry, linear_stop, may_reuse_factor, quadratic_stop,
+                     reuses_factor, start_step)
 from .watch import watch_rows
 
 __all__ = ["run_lanes", "RUNNING", "DONE", "STOPPED", "FAILED", "ROWS"]
@@ -95,15 +96,11 @@ def _enter_kept(ln, step, sh, lw):
     if not _keeps(sh, keep):
         return
     start_step(keep, step)
-    if keep[KEEP_COOLDOWN_LEFT] > 0:
-        keep[KEEP_COOLDOWN_LEFT] -= 1
-        keep[KEEP_ANCHORED] = 0
-        keep[KEEP_BUILT] = 0
-    elif keep[KEEP_ANCHORED] == 1:
-        if keep[KEEP_BUILT] == 0:
-            fl[ln, _BUILD] = 1.0
-        else:
-            fl[ln, _HAVE] = fl[ln, _HAD] = 1.0
+    kept = kept_at_entry(keep)
+    if kept == KEPT_TO_BUILD:
+        fl[ln, _BUILD] = 1.0
+    elif kept == KEPT_READY:
+        fl[ln, _HAVE] = fl[ln, _HAD] = 1.0
 
 
 @nb.njit(cache=True)

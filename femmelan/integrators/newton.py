@@ -18,9 +18,9 @@ import numpy as np
 from ..linalg import OK, SINGULAR, dot, factor_solve_lowrank, solve_lowrank_factored
 from ..model import assembly
 from .newton_parts import (KEEP_ANCHORED, KEEP_BUILT, KEEP_COOLDOWN, KEEP_COOLDOWN_LEFT, KEEP_FOREVER,  # noqa: F401
-                           KEEP_MAX_SOLVES, KEEP_PERIOD, _assemble, _factor_anchor, _quadratic_regime,
-                           apply_constraints, chord_holds, linear_stop, may_reuse_factor, quadratic_stop,
-                           reuses_factor, start_step)
+                           KEEP_MAX_SOLVES, KEEP_PERIOD, KEPT_NONE, KEPT_READY, KEPT_TO_BUILD, _assemble,
+                           _factor_anchor, _quadratic_regime, apply_constraints, chord_holds, kept_at_entry,
+                           linear_stop, may_reuse_factor, quadratic_stop, reuses_factor, start_step)
 
 CONVERGED, MAX_ITERATIONS, NON_FINITE, SINGULAR_TANGENT = 0, 1, 2, 3
 STATUS_TEXT = {
@@ -90,17 +90,13 @@ def newton_solve(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res,
     stale = keep[KEEP_PERIOD] > 0 and algebraic.size == 0 and not discrete_gradient
     have = False  # chol holds the factor of the anchor's band
     if stale:
-        if keep[KEEP_COOLDOWN_LEFT] > 0:
-            keep[KEEP_COOLDOWN_LEFT] -= 1
-            keep[KEEP_ANCHORED] = 0
-            keep[KEEP_BUILT] = 0
-        elif keep[KEEP_ANCHORED] == 1:
-            if keep[KEEP_BUILT] == 0:
-                built = _factor_anchor(anchor, A, A_tan, rhs, slots, constrained, res, band, b, kc, U_mid, scratch,
-                                       lr_w, algebraic, mass, chol, pivot_row)
-                keep[KEEP_BUILT] = 1 if built else 0
-                keep[KEEP_ANCHORED] = keep[KEEP_BUILT]
-            have = keep[KEEP_BUILT] == 1
+        kept = kept_at_entry(keep)
+        if kept == KEPT_TO_BUILD:
+            built = _factor_anchor(anchor, A, A_tan, rhs, slots, constrained, res, band, b, kc, U_mid, scratch,
+                                   lr_w, algebraic, mass, chol, pivot_row)
+            keep[KEEP_BUILT] = keep[KEEP_ANCHORED] = 1 if built else 0
+            kept = KEPT_READY if built else KEPT_NONE
+        have = kept == KEPT_READY
     status, it = _iterate(U0, U, A, A_tan, rhs, slots, constrained, force_scale, tol_res, tol_inc, max_iter,
                           discrete_gradient, algebraic, mass, res, band, b, kc, dU, history, U_mid, scratch, lr_w, chol,
                           lu, ipiv, rhs3, rhs_t, ints, chars, small, pivot_row, reuse_factor, stale, have, keep, anchor)

@@ -177,6 +177,25 @@ def start_step(keep, step):
         keep[KEEP_BUILT] = 0
 
 
+#: what :func:`kept_at_entry` finds: no factor kept, the anchor's factor in ``chol``, to be rebuilt
+KEPT_NONE, KEPT_READY, KEPT_TO_BUILD = 0, 1, 2
+
+
+@nb.njit(cache=True, inline="always")
+def kept_at_entry(keep) -> int:
+    """Newton's entry (after :func:`start_step`) for the factor kept across steps: during a
+    cooldown it is counted down and there is none (:data:`KEPT_NONE`), else the anchor's
+    factor is there (:data:`KEPT_READY`), to be rebuilt (:data:`KEPT_TO_BUILD`), or none."""
+    if keep[KEEP_COOLDOWN_LEFT] > 0:
+        keep[KEEP_COOLDOWN_LEFT] -= 1
+        keep[KEEP_ANCHORED] = 0
+        keep[KEEP_BUILT] = 0
+        return KEPT_NONE
+    if keep[KEEP_ANCHORED] == 1:
+        return KEPT_READY if keep[KEEP_BUILT] == 1 else KEPT_TO_BUILD
+    return KEPT_NONE
+
+
 @nb.njit(cache=True, inline="always")
 def linear_stop(rnorm_before, inc, inc_prev, tol_res, tol_inc) -> bool:
     """Whether Newton may accept its current iterate after a chord step (a solve with a kept
