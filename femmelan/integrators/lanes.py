@@ -340,7 +340,8 @@ def _assemble_batched(mb, sh, lw, bw, need) -> None:
     full = 0  # lanes whose iteration is a full one (no kept factor): more than a quarter, and the
     for ln in range(L):  # pass assembles every lane's band, else theirs come from the scalar kernels
         if member[ln] >= 0:
-            _build(ln, sh, lw, bw)
+            if lw[4][ln, _BUILD] != 0.0:  # (a call costs the tuples' reference counts)
+                _build(ln, sh, lw, bw)
             full += lw[4][ln, _HAVE] == 0.0
     banded = BANDED_PASS * full > L
     for i in range(n):
