@@ -206,3 +206,30 @@ def test_an_iterate_accepted_without_its_assembly_passes_the_residual_test(model
     # the quadratic stop is the common case (every step here, 200 measured; residuals <= 2e-16);
     # the linear one where the kept factor's two chord steps suffice
     assert skipped >= least
+
+
+def test_the_runs_direct_calls_of_the_compiled_loop_are_the_dispatchers():
+    """A run calls its compiled loop through ``loop.DirectCall``: the first chunk through
+    numba's dispatcher, the next ones the compiled overload directly.  The same chunks made
+    through the dispatcher every time give the same states bit for bit, and a new key object
+    (another validity table) goes through the dispatcher again."""
+    from femmelan.case import load_case
+    from femmelan.integrators import loop
+    from femmelan.runners.fe import FERun
+
+    case = load_case(None, ["mesh.elements=16", "time.dt=0.01", "time.t_end=1"])
+    direct, dispatched = FERun(case), FERun(case)
+    for run in (direct, dispatched):
+        run.monitor.start(run.info)
+    a = b = direct.initial
+    for _ in range(3):
+        a, _ = direct._chunk(a, 10)
+        b, _ = dispatched._chunk(b, 10)
+        dispatched._advance_call._entry = None  # every call through the dispatcher
+        assert np.array_equal(a.U, b.U) and np.array_equal(a.V, b.V) and a.step == b.step
+    call = direct._advance_call
+    assert call._entry is not None and call._key is loop.NO_SAMPLING
+    direct.validity.start(direct.info)
+    direct._vd = other = direct.validity.loop_sampling(10)
+    a, _ = direct._chunk(a, 10)
+    assert call._key is other and call._entry is not None

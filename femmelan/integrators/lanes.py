@@ -106,10 +106,9 @@ def _enter_kept(ln, step, sh, lw):
 @nb.njit(cache=True)
 def _build(ln, sh, lw, bw):
     """The anchor's factor into the lane's ``chol`` (:func:`~femmelan.integrators.newton._factor_anchor`,
-    the scalar kernels: the single run's bits), if :func:`_enter_kept` asked for it."""
+    the scalar kernels: the single run's bits); called where :func:`_enter_kept` asked for it
+    (``fl[ln, _BUILD]``: the callers test it, a call costs the tuples' reference counts)."""
     fl = lw[4]
-    if fl[ln, _BUILD] == 0.0:
-        return
     fl[ln, _BUILD] = 0.0
     stages, As, A_tans, constrained, slots = sh[4], sh[2], sh[3], sh[9], sh[10]
     keep, anchor, w, chol1 = lw[9][ln], lw[10][ln], lw[5][ln], bw[17]
@@ -118,11 +117,7 @@ def _build(ln, sh, lw, bw):
                            lw[8][ln], w[_MID], w[_SCR], sh[22][j], sh[25], sh[6], chol1, bw[14][6])
     keep[KEEP_BUILT] = keep[KEEP_ANCHORED] = 1 if built else 0
     if built:
-        chol = bw[7]
-        n, kd1 = chol1.shape
-        for i in range(n):
-            for d in range(kd1):
-                chol[i, d, ln] = chol1[i, d]
+        bw[7][:, :, ln] = chol1
         fl[ln, _HAVE] = fl[ln, _HAD] = 1.0
 
 
@@ -375,10 +370,7 @@ def _lane_band(ln, sh, lw, bw) -> None:
     w, band_s, bl = lw[5][ln], bw[3], lw[6][ln]
     _assemble(w[_U0], w[_U1], As[j], A_tans[j], w[_RHS], slots, constrained, w[_SCR], bl, lw[7][ln], lw[8][ln],
               sh[15], w[_MID], w[_RES], True, sh[22][j], sh[25], sh[6])
-    n, kd1 = bl.shape
-    for i in range(n):
-        for d in range(kd1):
-            band_s[i, d, ln] = bl[i, d]
+    band_s[:, :, ln] = bl
 
 
 @nb.njit(cache=True)
@@ -387,17 +379,12 @@ def _factor_lanes(need, bw) -> None:
     scalar kernel (:func:`femmelan.linalg.band_cholesky`, the batched one's bits) into their
     ``chol``; ``ok`` as :func:`~femmelan.integrators.batched_linalg.batch_cholesky` sets it."""
     band_s, chol, ok, chol1, reuse, pivot_row = bw[3], bw[7], bw[9], bw[17], bw[19], bw[14][6]
-    n, kd1, L = chol.shape
-    for m in range(L):
+    for m in range(chol.shape[2]):
         if not need[m] or reuse[m]:
             continue
-        for j in range(n):
-            for d in range(kd1):
-                chol1[j, d] = band_s[j, d, m]
+        chol1[:, :] = band_s[:, :, m]
         ok[m] = band_cholesky(chol1, pivot_row)
-        for j in range(n):
-            for d in range(kd1):
-                chol[j, d, m] = chol1[j, d]
+        chol[:, :, m] = chol1
 
 
 @nb.njit(cache=True)

@@ -36,8 +36,8 @@ from .newton import CONVERGED, STATUS_TEXT, NewtonStepper, settle_algebraic, sol
 from .watch import watch_rows
 
 __all__ = ["NEWMARK", "GENERALIZED_ALPHA", "DISCRETE_GRADIENT", "advance", "chunk_data", "NON_FINITE_STATE",
-           "STOPPED_UNSTABLE", "StagedStepper", "stage_params", "pack_params", "validity_sampling", "NO_SAMPLING",
-           "sample_validity"]
+           "DirectCall", "STOPPED_UNSTABLE", "StagedStepper", "stage_params", "pack_params", "validity_sampling",
+           "NO_SAMPLING", "sample_validity"]
 
 #: status of a step whose Newton converged to a non-finite state
 NON_FINITE_STATE = 100
@@ -264,6 +264,33 @@ _NO_ELASTIC = (_empty_geometry(HangerGeometry, 17), 0.0, _empty_geometry(CableGe
 NO_SAMPLING = validity_sampling((np.zeros((1, 1, 5, 4)), np.zeros((1, 1)), np.zeros((0, 1)), np.zeros((0, 1)),
                                  np.zeros(9, dtype=np.int64)), (0.0, 0.0, 0.0, 0.0), 0.0, np.zeros((0, 1, 7)),
                                 np.zeros(0), 0, 0)
+
+
+class DirectCall:
+    """Repeated calls of a compiled function whose arguments keep their types from call to
+    call (a run's chunks of :func:`advance`): the first call goes through numba's dispatcher,
+    which types and unboxes every argument on every call (:func:`advance`'s 25, tuples of
+    ~70 arrays: 45 µs against 11–18 µs for the compiled overload called directly, measured
+    at N = 64), the next ones call the overload it chose.  ``key`` is the one argument object
+    whose identity the caller may change between calls (the validity tables ``vd``): another
+    one goes through the dispatcher again.  The caller keeps every other argument's type
+    (fresh float64 state vectors, Python ints and floats, the same tuples)."""
+
+    def __init__(self, dispatcher):
+        self.dispatcher = dispatcher
+        self._key = self._entry = None
+
+    def __call__(self, key, *args):
+        if self._entry is not None and key is self._key:
+            return self._entry(*args)
+        result = self.dispatcher(*args)
+        overloads = self.dispatcher.overloads
+        if len(overloads) == 1:  # the one the dispatcher just chose
+            overload = next(iter(overloads.values()))
+        else:  # typing the arguments in Python: ~4 ms for advance's, once per key
+            overload = overloads.get(tuple(self.dispatcher.typeof_pyval(a) for a in args))
+        self._key, self._entry = (key, overload.entry_point) if overload is not None else (None, None)
+        return result
 
 
 def pack_params(*values: float) -> np.ndarray:

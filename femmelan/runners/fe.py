@@ -223,11 +223,12 @@ class FERun(Run):
                           m.max_theta, m.max_w, m.onset, float(self.criterion.level), float(self.criterion.horizon),
                           bool(self.case.stability.stop_when_unstable),
                           np.zeros((8, self.space.n_dofs)), np.zeros(5, dtype=np.int64))
+            self._advance_call = loop.DirectCall(loop.advance)  # one call per output row
         U, V, A = (np.array(a, dtype=float) for a in (state.U, state.V, state.A))
         out, flow = self._loop[-1], self._loop[5][11]
         flow[:2] = state.dissipated, state.work
         vd = getattr(self, "_vd", loop.NO_SAMPLING)
-        loop.advance(n, state.step, self.dt, U, V, A, *self._loop, vd)
+        self._advance_call(vd, int(n), int(state.step), float(self.dt), U, V, A, *self._loop, vd)
         if vd[14][0]:  # the validity checks the loop made, before any state goes out
             if vd[14][0] > vd[13].shape[0]:
                 raise RuntimeError(f"validity records: {vd[14][0]} checks for {vd[13].shape[0]} rows")
