@@ -523,3 +523,17 @@ def test_background_write_error_is_raised_and_leaves_no_gap(tmp_path, monkeypatc
     result = open_result(path)
     assert 2 <= result.n_rows < ROWS
     np.testing.assert_array_equal(result.step, EVERY * np.arange(result.n_rows))
+
+
+def test_series_datasets_go_into_their_parent_groups(tmp_path):
+    """``Series.create`` puts each dataset under its parent group, made once and shared
+    through ``groups``: nested, top-level with a slash and top-level without one."""
+    from femmelan.io.series import Series
+
+    groups = {}
+    with h5py.File(tmp_path / "s.h5", "w") as f:
+        for path in ("/energy/total", "/energy/kinetic", "/time", "step", "validity/min_hanger_ratio"):
+            ds = Series(path, (), np.float64, "-", lambda r: 0.0).create(f, groups)
+            assert ds.name == "/" + path.lstrip("/") and ds.shape == (0,) and ds.attrs["units"] == "-"
+        assert set(f) == {"energy", "time", "step", "validity"} and set(f["energy"]) == {"total", "kinetic"}
+    assert set(groups) == {"/energy", "", "validity"}

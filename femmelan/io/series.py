@@ -47,11 +47,17 @@ class Series:
     row_chunks: bool = False
     attrs: tuple[tuple[str, Any], ...] = ()
 
-    def create(self, f: h5py.File) -> h5py.Dataset:
+    def create(self, f: h5py.File, groups: dict[str, h5py.Group] | None = None) -> h5py.Dataset:
+        """The empty dataset in ``f``; ``groups`` caches the parent groups by path across calls
+        (h5py looks a path's parent up, or creates it, on every ``create_dataset``)."""
         row_bytes = np.dtype(self.dtype).itemsize * math.prod(self.shape)
         chunk_rows = 1 if self.row_chunks else max(1, min(1024, CHUNK_BYTES // row_bytes))
-        ds = f.create_dataset(self.path, shape=(0, *self.shape), maxshape=(None, *self.shape), dtype=self.dtype,
-                              chunks=(chunk_rows, *self.shape), fletcher32=True)
+        parent, _, name = self.path.rpartition("/")  # "" for a top-level name without a slash
+        groups = {} if groups is None else groups
+        if parent not in groups:
+            groups[parent] = f.require_group(parent or "/")
+        ds = groups[parent].create_dataset(name, shape=(0, *self.shape), maxshape=(None, *self.shape),
+                                           dtype=self.dtype, chunks=(chunk_rows, *self.shape), fletcher32=True)
         ds.attrs["units"] = self.units
         ds.attrs.update(dict(self.attrs))
         return ds

@@ -139,7 +139,8 @@ class HDF5Writer(Observer):
         try:
             self._write_static(f, run)
             layout = series_of(run, self.fields, self.xdmf, self.checkpoint, self.row_data)
-            self._series = [(s, s.create(f)) for s in layout]
+            groups: dict[str, h5py.Group] = {}
+            self._series = [(s, s.create(f, groups)) for s in layout]
             self._pending = RowBuffer(layout)
             for group, n_modes in (("w", run.projector.modes_w), ("theta", run.projector.modes_theta)):
                 f["modal"][group].attrs["k"] = np.arange(1, n_modes + 1, dtype=np.int64)

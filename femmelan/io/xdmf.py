@@ -23,7 +23,6 @@ import logging
 import os
 from pathlib import Path
 from typing import Sequence
-from xml.sax.saxutils import escape
 
 import numpy as np
 
@@ -88,6 +87,12 @@ def _row_slab(h5_name: str, dataset: str, row, shape: Sequence[int]) -> str:
     return _slab(h5_name, dataset, (row,) + (0,) * len(shape), (1, *shape), (_ROWS, *shape), shape=shape)
 
 
+def _escape(text: str) -> str:
+    """``&``, ``<``, ``>`` as XML entities (``xml.sax.saxutils.escape``, whose import pulls in
+    ``urllib.request``, ``http.client`` and ``ssl``: 16 ms of every run that writes a file)."""
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
 class XdmfIndex:
     """The ``.xdmf`` file beside a result file; :meth:`append` one grid per HDF5 row.
 
@@ -100,7 +105,7 @@ class XdmfIndex:
 
     def __init__(self, path: str | Path, h5_name: str, n_nodes: int):
         self.path = Path(path)
-        self.h5_name = escape(h5_name)
+        self.h5_name = _escape(h5_name)
         self.n_points = 2 * n_nodes
         self.n_cells = n_nodes - 1
         self._n_rows = 0
