@@ -19,10 +19,10 @@ import numpy as np
 from numba import types
 from numba.extending import get_cython_function_address
 
-from .banded import band_cholesky, band_cholesky_solve, band_matvec_add
+from .banded import band_cholesky, band_cholesky_solve, band_matvec_add, band_quadratic_forms
 
 __all__ = ["BandedLowRank", "LinAlgFailure", "factor_solve_lowrank", "solve_lowrank_factored", "LinearWorkspace",
-           "band_matvec_add", "band_cholesky", "band_cholesky_solve"]
+           "band_matvec_add", "band_quadratic_forms", "band_cholesky", "band_cholesky_solve"]
 
 def _lapack(name: str, n_args: int):
     """LAPACK routine ``name`` from scipy's cython_lapack as a numba external function
@@ -233,7 +233,8 @@ class BandedLowRank:
     def __init__(self, band: np.ndarray, b: np.ndarray, kc):
         self.band = np.ascontiguousarray(band, dtype=float)
         self.b = np.ascontiguousarray(np.atleast_2d(b), dtype=float)
-        self.kc = np.ascontiguousarray(np.broadcast_to(np.asarray(kc, dtype=float), self.b.shape[:1]))
+        # a writable copy either way (a read-only broadcast view made a second compiled overload)
+        self.kc = np.array(np.broadcast_to(np.asarray(kc, dtype=float), self.b.shape[:1]))
         n, kd1 = self.band.shape
         self._work = LinearWorkspace(n, kd1 - 1, self.b.shape[0])
         self.shape = (n, n)

@@ -302,6 +302,24 @@ def test_checks_inside_the_compiled_loop_are_those_of_the_returns_to_python(tmp_
             assert a.stability["unstable"] and a.t_final < 12.0  # the criterion stopped the run
 
 
+@pytest.mark.parametrize("options", [["mesh.elements=32"], ["mesh.elements=20", "mesh.grading=0.5"],
+                                     ["mesh.elements=16", "hangers.model=elastic"]])
+def test_the_loops_validity_tables_have_the_types_of_no_sampling(options):
+    """The monitor's tables for the compiled loop (``vd``) have the numba types of
+    ``loop.NO_SAMPLING`` on uniform and graded meshes and for either hanger model, so that a
+    run with or without checks in the loop calls one compiled overload of ``loop.advance``
+    (a read-only weight table had made a second one, 19 s to compile)."""
+    import numba
+
+    from femmelan.integrators import loop
+    from femmelan.runners.fe import FERun
+
+    run = FERun(load_case(None, options))
+    run.validity.start(run.info)
+    vd = run.validity.loop_sampling(4)
+    assert numba.typeof(vd) == numba.typeof(loop.NO_SAMPLING)
+
+
 # ------------------------------------------------------------------ thresholds report validity
 
 class SlackRun:

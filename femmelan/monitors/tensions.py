@@ -60,7 +60,9 @@ def point_tables(model) -> PointTables:
     pos = np.array([space.dofs_per_node, *space.local_dofs("w"), *space.local_dofs("theta")], dtype=np.int64)
     yp = model.bridge.cable_slope(x)
     arrays = (B, wq, yp, np.sqrt(1.0 + yp * yp))
-    return PointTables(*(np.ascontiguousarray(a, dtype=float) for a in arrays), pos)
+    # copies, writable: the compiled time loop's ``vd`` then has the types of ``loop.NO_SAMPLING``
+    # (a read-only ``wq``, a broadcast view, made a second overload of the loop: 19 s to compile)
+    return PointTables(*(np.array(a, dtype=float) for a in arrays), pos)
 
 
 def _workspace(geo: PointTables) -> np.ndarray:
