@@ -130,3 +130,25 @@ def test_a_kept_factor_solves_new_low_rank_rows_and_right_hand_side(rank):
     fresh = np.zeros(n)
     factor_solve_lowrank(band, kc, b, r, fresh, *LinearWorkspace(n, kd, rank).as_tuple())
     assert np.array_equal(x, fresh)
+
+
+@pytest.mark.parametrize("kd", [7, 13, 3])
+def test_band_quadratic_forms_are_half_the_dense_forms(kd):
+    """``½ xᵀ A_p x`` of a stack of bands in one call, against the dense matrices (entry
+    ``A[j − d, j] = A[j, j − d] = band[j, kd − d]``), for the model's half-bandwidths and
+    another; a band with fewer rows than its width included (n = 5)."""
+    from femmelan.linalg import band_quadratic_forms
+
+    rng = np.random.default_rng(kd)
+    for n in (5, 40):
+        bands = np.array([random_band(n, kd, rng, shift) for shift in (0.0, 1.0, 3.0)])
+        x = rng.standard_normal(n)
+        out = np.full(len(bands), np.nan)
+        band_quadratic_forms(bands, x, out)
+        dense = []
+        for band in bands:
+            A = np.diag(band[:, kd])
+            for d in range(1, min(kd, n - 1) + 1):
+                A += np.diag(band[d:, kd - d], d) + np.diag(band[d:, kd - d], -d)
+            dense.append(0.5 * x @ A @ x)
+        np.testing.assert_allclose(out, dense, rtol=1e-13, atol=0)

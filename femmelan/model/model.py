@@ -36,7 +36,7 @@ import numpy as np
 from ..actions import RayleighDamping
 from ..bridge import Bridge, HangerSettings
 from ..fem.space import HermiteSpace
-from ..linalg import BandedLowRank, band_matvec_add
+from ..linalg import BandedLowRank, band_matvec_add, band_quadratic_forms
 from . import assembly
 from .terms import Cables, DeadLoad, DeckBeam, Term
 
@@ -53,6 +53,21 @@ def _sum(parts: dict[str, np.ndarray], like: np.ndarray) -> np.ndarray:
     for part in parts.values():
         total += part
     return total
+
+
+def _stack(parts: dict[str, np.ndarray], space: HermiteSpace) -> tuple[tuple[str, ...], np.ndarray]:
+    """``(names, bands)``: the bands of ``parts`` stacked (P, n_dofs, kd + 1)."""
+    shape = (space.n_dofs, space.kd + 1)
+    bands = np.array([np.broadcast_to(band, shape) for band in parts.values()], dtype=float).reshape(-1, *shape)
+    return tuple(parts), bands
+
+
+def _quadratic_forms(stack: tuple[tuple[str, ...], np.ndarray], x: np.ndarray) -> dict[str, float]:
+    """``{name: ½ xᵀ A x}`` [J] of the stacked bands (:func:`_stack`), in one compiled call."""
+    names, bands = stack
+    out = np.empty(len(names))
+    band_quadratic_forms(bands, x, out)
+    return dict(zip(names, out.tolist()))
 
 
 @dataclass(frozen=True, eq=False)
@@ -341,11 +356,7 @@ class Model:
     def potential_energy_terms(self, U: np.ndarray) -> dict[str, float]:
         """The potential terms [J], each zero at rest (MODEL.md §2 for the default terms)."""
         U = np.ascontiguousarray(U, dtype=float)
-        values = {}
-        for name, K in self.stiffness_parts.items():
-            KU = np.zeros(U.size)
-            band_matvec_add(K, U, KU)
-            values[name] = 0.5 * float(U @ KU)
+        values = _quadratic_forms(self._stacks["stiffness"], U)
         for t in self.terms:
             values.update(t.energy(self, U))
         for name, f in self.load_parts.items():
@@ -357,21 +368,16 @@ class Model:
 
     def kinetic_energy(self, V: np.ndarray) -> float:
         """``½ Vᵀ M V = ∫ M/2 w_t² + M ℓ²/6 θ_t²`` [J] (plus the cables' with a cable mass)."""
-        MV = np.zeros(V.size)
-        band_matvec_add(self.mass_band, np.ascontiguousarray(V, dtype=float), MV)
-        return 0.5 * float(V @ MV)
+        return float(sum(self.kinetic_energy_terms(V).values()))
 
     def kinetic_energy_terms(self, V: np.ndarray) -> dict[str, float]:
         """``½ Vᵀ M_part V`` [J] per mass part (``kinetic``: the deck's)."""
-        V = np.ascontiguousarray(V, dtype=float)
-        if len(self.mass_parts) == 1:
-            return {name: self.kinetic_energy(V) for name in self.mass_parts}
-        values = {}
-        for name, M in self.mass_parts.items():
-            MV = np.zeros(V.size)
-            band_matvec_add(M, V, MV)
-            values[name] = 0.5 * float(V @ MV)
-        return values
+        return _quadratic_forms(self._stacks["mass"], np.ascontiguousarray(V, dtype=float))
+
+    @cached_property
+    def _stacks(self) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
+        """The mass and the stiffness parts' names and bands stacked (P, n, kd + 1) (:func:`_stack`)."""
+        return {"mass": _stack(self.mass_parts, self.space), "stiffness": _stack(self.stiffness_parts, self.space)}
 
     def energy_terms(self, U: np.ndarray, V: np.ndarray) -> dict[str, float]:
         """All energy terms [J]; their sum is conserved by the exact flow."""
