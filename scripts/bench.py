@@ -1,7 +1,7 @@
 """Benchmark of the FE core: cost per Newton iteration against N, whole runs, output cost.
 
     python scripts/bench.py [--repeats 5] [--quick] [--processes] [--steps-only] [--hangers] [--runs] [--kernels] [--writer]
-                               [--step-parts] [--batch]
+                               [--step-parts] [--batch] [--floor] [--bare-parts]
 
 ``--runs``: the tables of the README's speed paragraph in one run: whole ``femmelan run``
 processes with the default output against none and against a bare compiled loop of the
@@ -36,6 +36,13 @@ monitor's sampling, its stage, Newton, one plain iteration, the criterion's watc
 plain watch over every DOF that it replaced), one validity check.
 
 ``--batch``: the batch throughput of ``--runs`` alone, with a damped row (ζ = 0.5 %).
+
+``--bare-parts``: in one process, a run (``simulate`` without output) against the bare
+compiled loop of the same steppers in one call, in one call per output row, and with the
+validity monitor's checks between rows inside the loop.
+
+``--floor``: a process's fixed cost at N = 64, dt = 10 ms: the interpreter alone, ``import
+numba``, every import of a run, ``femmelan run`` over 4 steps, and the 120 s run.
 """
 
 from __future__ import annotations
@@ -138,7 +145,9 @@ simulate(load_case({case!r}, {sets!r}), output={output!r}, overwrite=True)
 """
 
 #: the baseline: the same run as one call of the compiled time loop (the criterion's watch
-#: inside), no output rows, no observers, no summary
+#: inside), no output rows, no observers, no summary; its steppers are the run's
+#: (``FERun._stepper``: the factor kept across steps is refreshed at the output rows' period,
+#: the step index decides, so the loop makes the run's iterations bit for bit)
 BARE_SCRIPT = """
 from femmelan.case import load_case
 from femmelan.runners.fe import FERun
@@ -175,6 +184,104 @@ def whole_process(elements, dt, t_end, variant: str) -> float:
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True)
         return time.perf_counter() - t0
+
+
+#: the stages of a process's fixed cost (:func:`process_floor`): what each child runs
+FLOOR_STAGES = (
+    ("python", "pass"),
+    ("import numba", "import numba"),
+    ("all imports of a run", "import femmelan.cli.main, femmelan.simulation, femmelan.io"),
+)
+
+
+def process_floor(repeats: int, elements: int = 64, dt: float = 0.01) -> None:
+    """What a process costs before it steps: the interpreter, ``import numba``, every import
+    of a run, then ``femmelan run`` (default output) over 4 steps (numba's first use, the
+    kernel cache loads, model, projector, initial state, file) against the 120 s run:
+    wall and CPU seconds of the children, medians, interleaved."""
+    import resource
+
+    def children_cpu():
+        r = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return r.ru_utime + r.ru_stime
+
+    case = str(Path(__file__).resolve().parents[1] / "cases" / "tacoma.toml")
+    with tempfile.TemporaryDirectory() as tmp:
+        def cli(t_end):
+            return [sys.executable, "-m", "femmelan", "run", case, "-o", str(Path(tmp) / "run.h5"), "--force",
+                    "--no-progress", "--set", f"mesh.elements={elements}", "--set", f"time.dt={dt}", "--set",
+                    f"time.t_end={t_end}"]
+        commands = {name: [sys.executable, "-c", code] for name, code in FLOOR_STAGES}
+        commands["femmelan run, 4 steps"] = cli(4 * dt)
+        commands["femmelan run, 120 s"] = cli(120.0)
+        subprocess.run(commands["femmelan run, 4 steps"], check=True, capture_output=True)  # the kernel cache
+        wall, cpu = {name: [] for name in commands}, {name: [] for name in commands}
+        for _ in range(repeats):
+            for name, cmd in commands.items():
+                t0, c0 = time.perf_counter(), children_cpu()
+                subprocess.run(cmd, check=True, capture_output=True)
+                wall[name].append(time.perf_counter() - t0)
+                cpu[name].append(children_cpu() - c0)
+    print(f"a process's fixed cost, N = {elements}, dt = {dt} s (median of {repeats}, interleaved; seconds)")
+    for name in commands:
+        print(f"  {name:24s} {statistics.median(wall[name]):6.3f} wall {statistics.median(cpu[name]):6.3f} CPU")
+    run, floor = (statistics.median(wall[f"femmelan run, {k}"]) for k in ("120 s", "4 steps"))
+    print(f"  the 120 s run beyond the 4-step process: {run - floor:.3f} s wall")
+
+
+def _bare_chunks(case, per_row: bool, checks: bool, dispatched: bool = False) -> float:
+    """CPU time [s] of a bare run of ``case`` (:data:`BARE_SCRIPT`'s compiled loop, in this
+    process): one call for all steps, or one call per output row (``per_row``; with
+    ``dispatched`` each through numba's dispatcher, not ``loop.DirectCall``'s direct call),
+    with the validity monitor's checks between rows inside the loop (``checks``, their records
+    taken by the monitor), nothing else (no observers, rows, energies)."""
+    from femmelan.integrators import loop
+    from femmelan.runners.fe import FERun
+
+    run = FERun(case)
+    run.monitor.start(run.info)
+    if checks:
+        run.validity.start(run.info)
+        run._vd = run.validity.loop_sampling(run.every // run.validity.every + 2)
+    state = run.initial
+    t0 = time.process_time()
+    if dispatched:  # the chunks' first call sets the run's loop up; then numba's dispatcher every time
+        state, _ = run._chunk(state, run.every)
+        run._advance_call = lambda key, *args: loop.advance(*args)
+    while state.step < run.n_steps:
+        state, _ = run._chunk(state, run.every if per_row else run.n_steps)
+    return time.process_time() - t0
+
+
+def bare_loop_parts(repeats: int, runs=((64, 0.01, 120.0), (512, 0.01, 60.0))) -> None:
+    """What a run costs beyond the bare compiled loop of the same algorithm (same steppers,
+    the kept factor refreshed at the same steps), in one process, interleaved, CPU time: the
+    loop in one call, one call per output row (through numba's dispatcher, and called
+    directly as runs do), with the validity checks between rows, and the whole ``simulate``
+    without an output file (observers, rows, energies, summary)."""
+    print(f"a run against its bare compiled loop, in one process (CPU time, median of {repeats}, interleaved)")
+    for elements, dt, t_end in runs:
+        case = load_case(None, [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}"])
+        simulate(case.with_values(time={"t_end": 4 * dt}))  # kernels loaded
+
+        def whole():
+            c0 = time.process_time()
+            simulate(case)
+            return time.process_time() - c0
+
+        variants = {"one call": lambda: _bare_chunks(case, False, False),
+                    "a call per row, dispatched": lambda: _bare_chunks(case, True, False, True),
+                    "a call per row": lambda: _bare_chunks(case, True, False),
+                    "+ validity checks": lambda: _bare_chunks(case, True, True),
+                    "simulate, no output": whole}
+        samples = {name: [] for name in variants}
+        for _ in range(repeats):
+            for name, fn in variants.items():
+                samples[name].append(fn())
+        med = {name: statistics.median(v) for name, v in samples.items()}
+        base = med["one call"]
+        print(f"N = {elements}, dt = {dt:g} s, {t_end:g} s: " + "; ".join(
+            f"{name} {t:.3f} s ({t / base:.3f})" for name, t in med.items()))
 
 
 def output_cost(repeats: int) -> None:
@@ -645,13 +752,18 @@ def main():
                         help="only the writer's background thread against blocks written in the run's thread")
     parser.add_argument("--step-parts", action="store_true", help="only one step of the compiled loop, broken down")
     parser.add_argument("--batch", action="store_true", help="only the batch throughput (undamped and damped)")
+    parser.add_argument("--bare-parts", action="store_true",
+                        help="only a run against its bare compiled loop: per-row calls, validity checks, observers")
+    parser.add_argument("--floor", action="store_true",
+                        help="only a process's fixed cost: interpreter, imports, a 4-step run against the 120 s one")
     args = parser.parse_args()
     r = args.repeats
     only = {"step_parts": [lambda: step_parts(max(r, 15))], "writer": [lambda: writer_cost(r)],
             "kernels": [lambda: kernel_costs(max(r, 15))], "hangers": [lambda: hanger_costs(r)],
             "runs": [lambda: output_cost(r), lambda: in_run_iteration_costs(r), lambda: batch_throughput(r),
                      lambda: modal_run(r)],
-            "batch": [lambda: batch_throughput(r)], "processes": [lambda: output_cost(r)], "steps_only": [lambda: step_cost_table(r)]}
+            "batch": [lambda: batch_throughput(r)], "floor": [lambda: process_floor(r)],
+            "bare_parts": [lambda: bare_loop_parts(r)], "processes": [lambda: output_cost(r)], "steps_only": [lambda: step_cost_table(r)]}
     for flag, tables in only.items():  # a table-selecting flag: those tables alone
         if getattr(args, flag):
             for table in tables:

@@ -61,12 +61,14 @@ class ValidityMonitor(Observer):
     compiled time loop makes those checks itself, for either hanger model
     (:meth:`loop_sampling`, :meth:`take_records`: the same reduction on the same states);
     where other observers ask for steps too, the runner advances in compiled calls of
-    ``every`` steps and hands each state over.  A check is a compiled min-reduction over the quadrature points, 11-15 µs at 128
-    elements; a return to Python for it costs about 20 µs more.  Measured
+    ``every`` steps and hands each state over.  A check is a compiled min-reduction over
+    the quadrature points, 11-15 µs at 128 elements; a return to Python for it costs about 20 µs more.  Measured
     (``scripts/bench_validity.py``, A/B against no monitor): within noise at the default
     N = 128, dt = 2.5 ms (every 8th step); with dt = 10 ms (every 2nd step) +5–7 % at
     N = 64 and +3 % at N = 512 inside the loop, against +18 % and +11 % with a return to
-    Python per check.  A vertical mode of period P sampled every Δ has its extreme
+    Python per check (later, ``scripts/bench.py --bare-parts``, CPU time over the same loop
+    without checks: +5.6 % and +8.5 % on a quiet hour, 8 and 64 µs a check, +19–21 % and
+    +9–11 % on a noisy one).  A vertical mode of period P sampled every Δ has its extreme
     curvature missed by at most ``1 − cos(π Δ/P)``: 1.2e-3 of the amplitude for mode 10
     (P = 1.26 s) at Δ = 20 ms, where output rows alone (0.1 s) could miss 3 %.
     ``sample_interval = 0`` checks every step (compiled calls of one step).  A modal run hands out
