@@ -537,3 +537,27 @@ def test_series_datasets_go_into_their_parent_groups(tmp_path):
             assert ds.name == "/" + path.lstrip("/") and ds.shape == (0,) and ds.attrs["units"] == "-"
         assert set(f) == {"energy", "time", "step", "validity"} and set(f["energy"]) == {"total", "kinetic"}
     assert set(groups) == {"/energy", "", "validity"}
+
+
+def test_a_row_buffer_grows_keeps_its_values_and_hands_its_capacity_on():
+    """``RowBuffer``: rows taken past its capacity keep their values (copied when taken),
+    ``emptied()`` starts with the grown capacity and shares no memory with the buffer before
+    (the writer's thread may still be writing that one)."""
+    from types import SimpleNamespace
+
+    from femmelan.io.series import RowBuffer, Series
+
+    series = [Series("/state/U", (3,), np.float64, "m", lambda r: r.U), Series("/step", (), np.int64, "-", lambda r: r.step)]
+    buffer = RowBuffer(series, capacity=2)
+    U = np.zeros(3)
+    for k in range(37):
+        U[:] = k  # one array reused by the source: the buffer must have copied each row
+        buffer.add(SimpleNamespace(U=U, step=k))
+    assert len(buffer) == 37 and buffer.capacity == 64
+    np.testing.assert_array_equal(buffer.column("/step"), np.arange(37))
+    np.testing.assert_array_equal(buffer.column("/state/U"), np.repeat(np.arange(37.0), 3).reshape(37, 3))
+    fresh = buffer.emptied()
+    assert len(fresh) == 0 and fresh.capacity == 64
+    fresh.add(SimpleNamespace(U=np.full(3, -1.0), step=-1))
+    assert not np.shares_memory(fresh.columns["/state/U"], buffer.columns["/state/U"])
+    assert buffer.column("/step")[0] == 0 and fresh.column("/step").tolist() == [-1]

@@ -154,7 +154,8 @@ def cmd_run(args) -> int:
         # non-finite numbers are detected explicitly (Newton's status, every state, the
         # model and initial state): numpy's warnings would only add lines to stderr
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-            result = simulate(case, output=output, observers=[progress], overwrite=args.force, restart=restart)
+            result = simulate(case, output=output, observers=[progress] if progress.enabled else [],
+                              overwrite=args.force, restart=restart)  # no bar: tqdm not even imported
     except (CaseError, ResultFileError, RestartError, OutputExistsError) as err:
         raise UsageError(" ".join(str(err).split())) from None
     except (PermissionError, IsADirectoryError, NotADirectoryError, FileNotFoundError) as err:

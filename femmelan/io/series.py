@@ -72,22 +72,25 @@ class RowBuffer:
     def __init__(self, series: Sequence[Series], capacity: int = 16):
         self._taken = [s for s in series if s.get is not None]
         self.columns = {s.path: np.empty((capacity, *s.shape), dtype=s.dtype) for s in self._taken}
+        self.capacity = capacity
         self.n = 0
 
     def __len__(self) -> int:
         return self.n
 
     def emptied(self) -> "RowBuffer":
-        """A new, empty buffer for the same series."""
-        return RowBuffer(self._taken)
+        """A new, empty buffer for the same series with this one's capacity (the blocks of a
+        flush cadence are alike: the next one need not grow again; ``np.empty`` touches no page)."""
+        return RowBuffer(self._taken, self.capacity)
 
     def add(self, row: Row) -> None:
         """Take the values of ``row``."""
         k = self.n
-        if k == next(iter(self.columns.values())).shape[0]:
+        if k == self.capacity:
+            self.capacity *= 2
             self.columns = {path: np.concatenate([c, np.empty_like(c)]) for path, c in self.columns.items()}
-        for s in self._taken:
-            self.columns[s.path][k] = s.get(row)
+        for s, column in zip(self._taken, self.columns.values()):  # the columns are in the order of _taken
+            column[k] = s.get(row)
         self.n = k + 1
 
     def column(self, path: str) -> np.ndarray:
