@@ -561,3 +561,20 @@ def test_a_row_buffer_grows_keeps_its_values_and_hands_its_capacity_on():
     fresh.add(SimpleNamespace(U=np.full(3, -1.0), step=-1))
     assert not np.shares_memory(fresh.columns["/state/U"], buffer.columns["/state/U"])
     assert buffer.column("/step")[0] == 0 and fresh.column("/step").tolist() == [-1]
+
+
+def test_a_slow_index_is_rewritten_when_due_and_always_at_the_end(tmp_path, run, monkeypatch):
+    """The XDMF index is rewritten whole, so its cost grows with the rows: one slower than
+    ``INDEX_QUICK`` waits ``INDEX_SPACING`` times its duration.  Made "slow" at once
+    (``INDEX_QUICK = 0``, a huge spacing), a run that flushes every row rewrites its index
+    once during the run (the first row's) and once at the end, where it lists every row,
+    as the index of the module's run (rewritten with every row) does."""
+    monkeypatch.setattr(writer_module, "INDEX_QUICK", 0.0)
+    monkeypatch.setattr(writer_module, "INDEX_SPACING", 1e9)
+    listed = []
+    write = writer_module._xdmf.XdmfIndex.write
+    monkeypatch.setattr(writer_module._xdmf.XdmfIndex, "write", lambda self: listed.append(self.n_rows) or write(self))
+    path = tmp_path / "run.h5"
+    simulate(load_case(None, OVERRIDES), output=path)
+    assert listed == [1, ROWS]  # the first row (the index took no time yet), then the end
+    assert path.with_suffix(".xdmf").read_text() == run[0].with_suffix(".xdmf").read_text()

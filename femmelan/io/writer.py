@@ -17,6 +17,12 @@ Output that costs next to nothing: rows are kept in memory and written in blocks
 ``set_extent`` + write per dataset per block; the file is flushed and the XDMF index
 rewritten at most once per ``flush_interval`` seconds of wall-clock time (and at the end,
 on failure, on an interrupt or a signal, since :meth:`HDF5Writer.finish` always runs).
+The index is rewritten whole (every grid names the datasets' current row count), so its
+rewrite grows with the rows (~5–8 µs a row: 90 ms at 12 000 rows, where a 1200-s run at
+N = 64 spent 10.6 % of its wall time on 14 of them): one that took over
+:data:`INDEX_QUICK` seconds is redone only after :data:`INDEX_SPACING` times its duration
+(at most 2 % of the run), and always by :meth:`~HDF5Writer.finish`; until then, after a
+SIGKILL, it may list fewer rows than the file holds (``--restart`` rewrites it whole).
 The blocks of the cadence are written by a background thread (:class:`_BlockThread`, one
 block at a time; the run's compiled time loop releases the GIL, so the writing overlaps
 the stepping on another core); :meth:`HDF5Writer.flush`, :meth:`~HDF5Writer.finish` and
@@ -53,7 +59,12 @@ from .series import RowBuffer, Series, append_rows, series_of
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["HDF5Writer"]
+__all__ = ["HDF5Writer", "INDEX_QUICK", "INDEX_SPACING"]
+
+#: an XDMF index rewritten within this many seconds is rewritten with every block
+INDEX_QUICK = 0.01
+#: a slower one waits this many times its last rewrite's duration (its share of the run's wall time: 1/50)
+INDEX_SPACING = 50.0
 
 
 def _exists(path: Path) -> OutputExistsError:
@@ -109,6 +120,8 @@ class HDF5Writer(Observer):
         self._pending: RowBuffer | None = None  # the rows not yet handed to the file (made at start)
         self._last_flush = -math.inf  # the first row goes to disk at once
         self._thread: _BlockThread | None = None  # writes the cadence's blocks (started with the file)
+        # the last index rewrite: its duration and end [s], the rows it listed
+        self._index_cost, self._index_written, self._index_rows = 0.0, -math.inf, 0
 
     def _refuse_existing(self) -> None:
         for p in _siblings(self.path, self.xdmf):
@@ -221,6 +234,7 @@ class HDF5Writer(Observer):
         if self.xdmf:
             self._index = _xdmf.XdmfIndex(self.xdmf_path, self.path.name, run.model.space.n_nodes)
             self._index.extend(times)
+            self._index_rows = self._index.n_rows
         logger.info("continuing %s after row %d (step %d)", self.path, cp.row, cp.step)
 
     def update(self, state, row: Row | None) -> bool:
@@ -229,7 +243,7 @@ class HDF5Writer(Observer):
         if row is not None and self._file is not None:
             self._pending.add(row)
             if self.flush_interval <= 0.0:
-                self.flush()
+                self.flush(final=False)
             elif time.monotonic() - self._last_flush >= self.flush_interval and self._hand_off():
                 self._last_flush = time.monotonic()
         return False
@@ -244,29 +258,37 @@ class HDF5Writer(Observer):
         self._pending = self._pending.emptied()
         return True
 
-    def flush(self) -> None:
+    def flush(self, final: bool = True) -> None:
         """Write the buffered rows (each dataset's block at once, ``/time`` last), flush the
-        file, rewrite the XDMF index; in this thread, after the block in flight (if any)."""
+        file, rewrite the XDMF index (``final``: whatever it cost last time); in this thread,
+        after the block in flight (if any)."""
         if self._file is None:
             return
         if self._thread is not None:
             self._thread.wait()
         pending, self._pending = self._pending, self._pending.emptied()
-        self._write_block(pending)
+        self._write_block(pending, final)
         self._last_flush = time.monotonic()
 
-    def _write_block(self, pending: RowBuffer) -> None:
+    def _write_block(self, pending: RowBuffer, final: bool = False) -> None:
         """Append the rows of ``pending`` (each dataset's block at once, ``/time`` last),
-        flush the file and rewrite the XDMF index (if rows were written)."""
-        if not len(pending):
-            self._file.flush()
-            return
-        for series, ds in self._series:
-            append_rows(ds, pending.block(series))
+        flush the file and add the rows to the XDMF index, rewritten if ``final``, if it is
+        quick or if it is due (:data:`INDEX_QUICK`, :data:`INDEX_SPACING`)."""
+        if len(pending):
+            for series, ds in self._series:
+                append_rows(ds, pending.block(series))
+            self.n_rows += len(pending)
         self._file.flush()
-        self.n_rows += len(pending)
-        if self._index is not None:
-            self._index.extend(pending.column("/time").tolist())
+        if self._index is None:
+            return
+        if len(pending):
+            self._index.extend(pending.column("/time").tolist(), write=False)
+        start = time.monotonic()
+        due = final or self._index_cost < INDEX_QUICK or start - self._index_written >= INDEX_SPACING * self._index_cost
+        if due and self._index.n_rows != self._index_rows:  # rows the file on disk does not list yet
+            self._index.write()
+            self._index_written, self._index_rows = time.monotonic(), self._index.n_rows
+            self._index_cost = self._index_written - start
 
     def rejected(self, rejection) -> None:
         """Append a :class:`~femmelan.runners.Rejection` to ``/rejections`` (flushed with the next block)."""

@@ -150,11 +150,13 @@ class XdmfIndex:
         if write:
             self.write()
 
-    def extend(self, times: Sequence[float]) -> None:
-        """Add the grids of the next HDF5 rows, at ``times`` [s], and rewrite the file once."""
+    def extend(self, times: Sequence[float], *, write: bool = True) -> None:
+        """Add the grids of the next HDF5 rows, at ``times`` [s], and rewrite the file once
+        (if ``write``)."""
         for t in times:
             self.append(float(t), write=False)
-        self.write()
+        if write:
+            self.write()
 
     def text(self) -> str:
         """The XML document for the rows appended so far."""
