@@ -152,7 +152,8 @@ REFERENCE: dict[str, tuple[type, dict[str, tuple[str, str]]]] = {
         "fields": ("-", "store nodal fields (w, w_x, θ, θ_x, velocities)"),
         "xdmf": ("-", "write the XDMF index for ParaView beside the HDF5 file"),
         "flush_interval": ("s", ("wall-clock time between writes of the buffered rows to the file (flush and XDMF "
-                                 "index included; 0: every row); a killed run loses at most this much")),
+                                 "index included, a slow index less often; 0: every row); a killed run loses at most "
+                                 "this much")),
     }),
     "solver": (SolverSettings, {
         "kind": ("-", ("'fe' (finite elements) or 'modal' (Galerkin ODE on sine modes, MODEL.md §4; then [mesh] "
