@@ -487,8 +487,8 @@ def test_background_blocks_write_the_same_file(tmp_path, run, monkeypatch):
     (some rows wait while it is busy): the file and the index are those of the synchronous
     writer (``flush_interval = 0``, the module's run), bit for bit."""
     handed = []
-    submit = writer_module._BlockThread.submit
-    monkeypatch.setattr(writer_module._BlockThread, "submit",
+    submit = writer_module.BlockThread.submit
+    monkeypatch.setattr(writer_module.BlockThread, "submit",
                         lambda self, block: handed.append(submit(self, block)) or handed[-1])
     path = tmp_path / "run.h5"
     simulate(load_case(None, [*OVERRIDES[:-1], "output.flush_interval=1e-6"]), output=path)

@@ -23,7 +23,7 @@ N = 64 spent 10.6 % of its wall time on 14 of them): one that took over
 :data:`INDEX_QUICK` seconds is redone only after :data:`INDEX_SPACING` times its duration
 (at most 2 % of the run), and always by :meth:`~HDF5Writer.finish`; until then, after a
 SIGKILL, it may list fewer rows than the file holds (``--restart`` rewrites it whole).
-The blocks of the cadence are written by a background thread (:class:`_BlockThread`, one
+The blocks of the cadence are written by a background thread (:class:`BlockThread`, one
 block at a time; the run's compiled time loop releases the GIL, so the writing overlaps
 the stepping on another core); :meth:`HDF5Writer.flush`, :meth:`~HDF5Writer.finish` and
 ``flush_interval = 0`` write in the caller's thread, after the block in flight.  The file's
@@ -41,8 +41,6 @@ import json
 import logging
 import math
 import os
-import signal
-import threading
 import time
 from pathlib import Path
 from typing import Callable
@@ -53,6 +51,7 @@ import numpy as np
 from ..bridge import PARAMETERS
 from ..monitors.base import Observer, Row, RunInfo
 from . import xdmf as _xdmf
+from .block_thread import BlockThread
 from .layout import REJECTION_COLUMNS, OutputExistsError, ResultFileError
 from .provenance import now, to_json, versions
 from .series import RowBuffer, Series, append_rows, series_of
@@ -119,7 +118,7 @@ class HDF5Writer(Observer):
         self.flush_interval = float(flush_interval)
         self._pending: RowBuffer | None = None  # the rows not yet handed to the file (made at start)
         self._last_flush = -math.inf  # the first row goes to disk at once
-        self._thread: _BlockThread | None = None  # writes the cadence's blocks (started with the file)
+        self._thread: BlockThread | None = None  # writes the cadence's blocks (started with the file)
         # the last index rewrite: its duration and end [s], the rows it listed
         self._index_cost, self._index_written, self._index_rows = 0.0, -math.inf, 0
 
@@ -252,7 +251,7 @@ class HDF5Writer(Observer):
         """Give the buffered rows to the background thread if it is idle (else they wait
         for the next row); False if it was busy.  Re-raises the thread's error, if any."""
         if self._thread is None:
-            self._thread = _BlockThread(self._write_block, name=f"femmelan-writer-{self.path.name}")
+            self._thread = BlockThread(self._write_block, name=f"femmelan-writer-{self.path.name}")
         if not self._thread.submit(self._pending):
             return False
         self._pending = self._pending.emptied()
@@ -337,77 +336,3 @@ class HDF5Writer(Observer):
             bridge.attrs[name] = float(value)
             bridge.attrs[f"units/{name}"] = unit
         bridge.attrs["derived"] = list(case.bridge.derived())
-
-
-#: signals blocked in the writer's thread (Ctrl-C and the termination signals of a run)
-_MAIN_THREAD_SIGNALS = {getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGALRM")
-                        if hasattr(signal, name)}
-
-
-class _BlockThread:
-    """One background thread that runs ``write(block)`` for one block at a time.
-
-    :meth:`submit` never waits: it hands a block over only when the thread is idle.  An
-    exception of ``write`` is kept and raised in the caller's thread by every later
-    :meth:`submit` or :meth:`wait` (no later block is written: the file keeps the rows
-    before it, as after a kill).  The thread blocks the signals a run stops on, so that they
-    reach the main thread (whose handlers only set flags,
-    :func:`~femmelan.runners.base.stop_on_signals`) and no write of the thread is
-    interrupted."""
-
-    def __init__(self, write: Callable[[RowBuffer], None], name: str):
-        self._write = write
-        self._block: RowBuffer | None = None
-        self._error: BaseException | None = None
-        self._stopping = False
-        self._cond = threading.Condition()
-        self._thread = threading.Thread(target=self._main, name=name, daemon=True)
-        self._thread.start()
-
-    def _main(self) -> None:
-        if hasattr(signal, "pthread_sigmask"):
-            signal.pthread_sigmask(signal.SIG_BLOCK, _MAIN_THREAD_SIGNALS)
-        while True:
-            with self._cond:
-                while self._block is None and not self._stopping:
-                    self._cond.wait()
-                if self._block is None:
-                    return
-                block = self._block
-            try:
-                self._write(block)
-            except BaseException as err:  # noqa: BLE001 -- raised in the caller's thread
-                with self._cond:
-                    self._error = err
-            with self._cond:
-                self._block = None
-                self._stopping = self._stopping or self._error is not None
-                self._cond.notify_all()
-
-    def _raise(self) -> None:
-        if self._error is not None:  # for good: no later block may leave a gap in the rows
-            raise self._error
-
-    def submit(self, block: RowBuffer) -> bool:
-        """Hand ``block`` to the thread if it is idle (True), else leave it (False)."""
-        with self._cond:
-            self._raise()
-            if self._block is not None or self._stopping:
-                return False
-            self._block = block
-            self._cond.notify_all()
-            return True
-
-    def wait(self) -> None:
-        """Return when the block in flight (if any) is written; raise its error."""
-        with self._cond:
-            while self._block is not None:
-                self._cond.wait()
-            self._raise()
-
-    def stop(self) -> None:
-        """End the thread after the block in flight."""
-        with self._cond:
-            self._stopping = True
-            self._cond.notify_all()
-        self._thread.join()
