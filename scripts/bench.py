@@ -1,7 +1,7 @@
 """Benchmark of the FE core: cost per Newton iteration against N, whole runs, output cost.
 
     python scripts/bench.py [--repeats 5] [--quick] [--processes] [--steps-only] [--hangers] [--runs] [--kernels] [--writer]
-                               [--step-parts] [--batch] [--floor] [--bare-parts]
+                               [--step-parts] [--batch] [--floor] [--bare-parts] [--index]
 
 ``--runs``: the tables of the README's speed paragraph in one run: whole ``femmelan run``
 processes with the default output against none and against a bare compiled loop of the
@@ -40,6 +40,9 @@ plain watch over every DOF that it replaced), one validity check.
 ``--bare-parts``: in one process, a run (``simulate`` without output) against the bare
 compiled loop of the same steppers in one call, in one call per output row, and with the
 validity monitor's checks between rows inside the loop.
+
+``--index``: the XDMF index of a 1200-s run (12 000 rows): its rewrites and their share of
+the wall time, as written now against rewritten with every block.
 
 ``--floor``: a process's fixed cost at N = 64, dt = 10 ms: the interpreter alone, ``import
 numba``, every import of a run, ``femmelan run`` over 4 steps, and the 120 s run.
@@ -333,6 +336,44 @@ def writer_cost(repeats: int, runs=((64, 0.01, 120.0), (512, 0.01, 120.0))) -> N
         thread, sync, none = (statistics.median(samples[v]) for v in samples)
         print(f"{elements:6d} {dt:6.3f} {t_end:6.0f} {thread:7.3f} s {sync:7.3f} s {none:8.3f} s "
               f"{thread / none:12.3f} {sync / none:12.3f}")
+
+
+def index_cost(repeats: int, elements: int = 64, t_end: float = 1200.0) -> None:
+    """The XDMF index of a long run (N = 64, dt = 10 ms, 12 000 rows, amplitude 0.5 m): its
+    rewrites and their share of the run's wall time, as written now (a slow index waits
+    ``INDEX_SPACING`` times its last rewrite) against rewritten with every block
+    (``INDEX_QUICK = inf``, the writer before); one process, interleaved, medians."""
+    from femmelan.io import writer as writer_module
+    from femmelan.io import xdmf
+
+    write, quick = xdmf.XdmfIndex.write, writer_module.INDEX_QUICK
+    spent = []
+
+    def timed(self):
+        t0 = time.perf_counter()
+        write(self)
+        spent.append(time.perf_counter() - t0)
+
+    case = load_case(None, [f"mesh.elements={elements}", "time.dt=0.01", f"time.t_end={t_end}",
+                            "initial.amplitude=0.5"])
+    samples = {v: [] for v in ("now", "every block")}
+    xdmf.XdmfIndex.write = timed
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            simulate(case.with_values(time={"t_end": 0.04}), output=Path(tmp) / "w.h5", overwrite=True)
+            for _ in range(repeats):
+                for variant in samples:
+                    writer_module.INDEX_QUICK = quick if variant == "now" else float("inf")
+                    spent.clear()
+                    t0 = time.perf_counter()
+                    simulate(case, output=Path(tmp) / "run.h5", overwrite=True)
+                    samples[variant].append((time.perf_counter() - t0, len(spent), sum(spent)))
+    finally:
+        xdmf.XdmfIndex.write, writer_module.INDEX_QUICK = write, quick
+    print(f"the XDMF index of a {t_end:g}-s run, N = {elements}, dt = 10 ms (median of {repeats}, interleaved)")
+    for variant, runs in samples.items():
+        wall, count, index = (statistics.median(r[i] for r in runs) for i in range(3))
+        print(f"  {variant:12s} wall {wall:7.2f} s, {count:4.0f} rewrites, {index:6.3f} s ({100 * index / wall:.1f} %)")
 
 
 def run_cpu_time(case, short):
@@ -754,6 +795,8 @@ def main():
     parser.add_argument("--batch", action="store_true", help="only the batch throughput (undamped and damped)")
     parser.add_argument("--bare-parts", action="store_true",
                         help="only a run against its bare compiled loop: per-row calls, validity checks, observers")
+    parser.add_argument("--index", action="store_true",
+                        help="only the XDMF index of a long run: rewrites when due against with every block")
     parser.add_argument("--floor", action="store_true",
                         help="only a process's fixed cost: interpreter, imports, a 4-step run against the 120 s one")
     args = parser.parse_args()
@@ -762,7 +805,7 @@ def main():
             "kernels": [lambda: kernel_costs(max(r, 15))], "hangers": [lambda: hanger_costs(r)],
             "runs": [lambda: output_cost(r), lambda: in_run_iteration_costs(r), lambda: batch_throughput(r),
                      lambda: modal_run(r)],
-            "batch": [lambda: batch_throughput(r)], "floor": [lambda: process_floor(r)],
+            "batch": [lambda: batch_throughput(r)], "floor": [lambda: process_floor(r)], "index": [lambda: index_cost(r)],
             "bare_parts": [lambda: bare_loop_parts(r)], "processes": [lambda: output_cost(r)], "steps_only": [lambda: step_cost_table(r)]}
     for flag, tables in only.items():  # a table-selecting flag: those tables alone
         if getattr(args, flag):
