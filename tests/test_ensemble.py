@@ -273,3 +273,20 @@ def test_members_start_as_the_first_row_sees_them():
     result, _ = single(case)
     assert list(members.status) == [STOPPED, STOPPED] and members.step[0] == result.steps == 0
     assert RUNNING not in members.status
+
+
+@pytest.mark.parametrize("scheme", ["newmark", "discrete-gradient", "triple-jump"])
+def test_run_batch_uses_lanes_only_where_they_assemble_batched(scheme, monkeypatch):
+    """``run_batch`` advances an ensemble only where its lanes assemble in one batched call
+    (``Ensemble.plain``: Newmark here); the discrete gradient and the triple jump, whose
+    lanes would assemble one by one (slower than single runs, measured in the Ensemble's
+    docstring), run one at a time, with the single runs' summaries."""
+    calls = []
+    original = Ensemble.run
+    monkeypatch.setattr(Ensemble, "run", lambda self, *a, **k: calls.append(self.plain) or original(self, *a, **k))
+    cases = [small_case(f"time.scheme=\"{scheme}\"", "stability.factor=3", t_end=1.0)
+             .with_values(initial={"amplitude": a}) for a in (0.5, 1.0, 1.5, 2.0)]
+    got = run_batch(cases, widths=(4,), min_fill=0.25)
+    assert calls == ([True] if scheme == "newmark" else [])
+    for g, w in zip(got, [run_summary(c) for c in cases]):
+        assert {**g, "wall_time": 0} == {**w, "wall_time": 0}

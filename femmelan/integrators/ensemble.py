@@ -148,7 +148,10 @@ class Ensemble:
     term is the cable slot assemble all lanes in one batched call
     (:func:`~femmelan.integrators.batched.batch_cable_terms`) if it reproduces the scalar
     assembly bit for bit on the members' initial states (:attr:`batched`); otherwise, and
-    for the discrete-gradient schemes, lane by lane with the scalar kernels.
+    for the discrete-gradient schemes, lane by lane with the scalar kernels (:attr:`plain`
+    False; measured at N = 64, dt = 5 ms, 32 stable 10-s runs, run-seconds per core-second:
+    0.91x one run at a time for Newmark forced lane by lane, 0.92x for the discrete
+    gradient, against 1.31x batched; studies then run one at a time, :func:`femmelan.studies.runs.run_batch`).
     """
 
     def __init__(self, stepper, P_theta, P_w, n_steps: int, horizon: float, widths: tuple = WIDTHS,
@@ -185,7 +188,9 @@ class Ensemble:
         self._max_ticks = 2 * math.gcd(max(int(sample_every), 0), max(int(output_every), 0))
         self._n, self._kd1, self._rank = model.space.n_dofs, first.A.shape[1], rank
         self._keep_period = int(first.keep[KEEP_PERIOD])  # the factor kept across steps, as the single run's
-        self._plain = stages.size == 1 and not first.discrete_gradient and _cables_only(model.slots)
+        #: whether the lanes can assemble in one batched call (else lane by lane, which is slower
+        #: than single runs: 0.91x their throughput for 32 lanes at N = 64, 0.92x for the discrete gradient)
+        self.plain = stages.size == 1 and not first.discrete_gradient and _cables_only(model.slots)
         self.batched = False  # decided by the self-check on the first run's states
 
     def _buffers(self, L: int):
@@ -245,7 +250,7 @@ class Ensemble:
         ``on_samples(members)`` after each call when a sampled state is waiting
         (``sample_step >= 0``; the callee resets it to -1)."""
         members.keep[:, KEEP_PERIOD] = self._keep_period
-        if self._plain and not self.batched and members.status.size:
+        if self.plain and not self.batched and members.status.size:
             self.batched = self._self_check(members)
         ticks = ticks or max(16, 400_000 // self._n)
         if self._max_ticks:

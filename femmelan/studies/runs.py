@@ -215,7 +215,9 @@ def _ensemble_ready(run, stepper) -> bool:
 def run_batch(cases: Sequence[Case], widths: tuple = WIDTHS, min_fill: float = MIN_FILL) -> list[dict[str, Any]]:
     """:func:`run_summary` of each case (all of one :func:`batch_key`), the runs advanced
     together; ``wall_time`` is the batch's time shared out in proportion to the steps of
-    each run (plus its own recovery, if it had one)."""
+    each run (plus its own recovery, if it had one).  Cases whose lanes would assemble one
+    by one (:attr:`~femmelan.integrators.ensemble.Ensemble.plain` False: the discrete
+    gradient, compositions, loads beside the cables) run one at a time, which is faster."""
     from ..runners import FERun
     from ..runners.base import _criterion, checked, validated_initial_state
 
@@ -239,6 +241,8 @@ def run_batch(cases: Sequence[Case], widths: tuple = WIDTHS, min_fill: float = M
     validity = _Validity(head, members)
     ensemble = Ensemble(stepper, monitor.P_theta, monitor.P_w, head.n_steps, head.criterion.horizon, widths, min_fill,
                         validity.sample_every, head.every)
+    if not ensemble.plain:  # lanes assembled one by one lose to single runs (Ensemble's docstring)
+        return [run_summary(c) for c in cases]
     ensemble.run(members, on_samples=validity.on_samples)
     wall = _time.perf_counter() - t0
     total = max(int(members.step.sum()), 1)
