@@ -1,7 +1,7 @@
 """Benchmark of the FE core: cost per Newton iteration against N, whole runs, output cost.
 
     python scripts/bench.py [--repeats 5] [--quick] [--processes] [--steps-only] [--hangers] [--runs] [--kernels] [--writer]
-                               [--step-parts] [--batch] [--floor] [--bare-parts] [--index]
+                               [--step-parts] [--batch] [--floor] [--bare-parts] [--index] [--lanes]
 
 ``--runs``: the tables of the README's speed paragraph in one run: whole ``femmelan run``
 processes with the default output against none and against a bare compiled loop of the
@@ -40,6 +40,10 @@ plain watch over every DOF that it replaced), one validity check.
 ``--bare-parts``: in one process, a run (``simulate`` without output) against the bare
 compiled loop of the same steppers in one call, in one call per output row, and with the
 validity monitor's checks between rows inside the loop.
+
+``--lanes``: 32 stable runs one at a time, as lanes with the batched assembly and as lanes
+that assemble one by one (Newmark forced so, the discrete gradient): why studies batch
+only the former.
 
 ``--index``: the XDMF index of a 1200-s run (12 000 rows): its rewrites and their share of
 the wall time, as written now against rewritten with every block.
@@ -439,6 +443,56 @@ def batch_throughput(repeats: int, members: int = 32, damped: bool = True) -> No
             for name, v in rates.items()))
 
 
+def lane_assembly(repeats: int, members: int = 32) -> None:
+    """Why studies send only batched-assembly cases to the lanes: 32 stable 10-s runs
+    (mode 9, 0.25 … 1.5 m, N = 64, dt = 5 ms) one at a time, as an ensemble of 32 lanes with
+    the batched assembly (Newmark), and as one whose lanes assemble one by one with the
+    scalar kernels (Newmark forced so, and the discrete gradient, whose lanes always do);
+    run-seconds per core-second, one process, interleaved, medians."""
+    import femmelan.studies.runs as runs_module
+    from femmelan.integrators.ensemble import Ensemble
+    from femmelan.studies.runs import run_batch, run_summary
+
+    class LaneByLane(Ensemble):
+        """An ensemble that ``run_batch`` accepts (``plain``) but whose lanes assemble one by one."""
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.plain = True
+
+        def run(self, *args, **kwargs):
+            self.plain = False
+            return super().run(*args, **kwargs)
+
+    def lanes(cases, one_by_one):
+        runs_module.Ensemble = LaneByLane if one_by_one else Ensemble
+        try:
+            return run_batch(cases, widths=(members,), min_fill=1.0 / members)
+        finally:
+            runs_module.Ensemble = Ensemble
+
+    print(f"lanes assembled batched against one by one, {members} stable runs (run-seconds per core-second, "
+          f"median of {repeats})")
+    for scheme in ("newmark", "discrete-gradient"):
+        base = load_case(None, ["mesh.elements=64", "time.dt=0.005", "time.t_end=10", f"time.scheme={scheme}"])
+        cases = [base.with_values(initial={"amplitude": float(a)}) for a in np.linspace(0.25, 1.5, members)]
+        variants = {"one at a time": lambda: [run_summary(c) for c in cases],
+                    "lanes one by one": lambda: lanes(cases, True)}
+        if scheme == "newmark":
+            variants["lanes batched"] = lambda: lanes(cases, False)
+        for fn in variants.values():
+            fn()  # kernels loaded
+        rates = {name: [] for name in variants}
+        for _ in range(repeats):
+            for name, fn in variants.items():
+                c0 = time.process_time()
+                out = fn()
+                rates[name].append(sum(o["t_final"] for o in out) / (time.process_time() - c0))
+        one = statistics.median(rates["one at a time"])
+        print(f"  {scheme}: " + "; ".join(f"{name} {statistics.median(v):.1f} ({statistics.median(v) / one:.2f}x)"
+                                         for name, v in rates.items()))
+
+
 def modal_run(repeats: int) -> None:
     """The modal 120 s run (10 + 4 modes, mode 9 at 3.87 m): the compiled DOP853 against
     solve_ivp's, wall and CPU time (``scripts/bench_modal.py``, interleaved runs)."""
@@ -795,6 +849,8 @@ def main():
     parser.add_argument("--batch", action="store_true", help="only the batch throughput (undamped and damped)")
     parser.add_argument("--bare-parts", action="store_true",
                         help="only a run against its bare compiled loop: per-row calls, validity checks, observers")
+    parser.add_argument("--lanes", action="store_true",
+                        help="only the lanes' throughput with the batched assembly against one by one")
     parser.add_argument("--index", action="store_true",
                         help="only the XDMF index of a long run: rewrites when due against with every block")
     parser.add_argument("--floor", action="store_true",
@@ -806,6 +862,7 @@ def main():
             "runs": [lambda: output_cost(r), lambda: in_run_iteration_costs(r), lambda: batch_throughput(r),
                      lambda: modal_run(r)],
             "batch": [lambda: batch_throughput(r)], "floor": [lambda: process_floor(r)], "index": [lambda: index_cost(r)],
+            "lanes": [lambda: lane_assembly(r)],
             "bare_parts": [lambda: bare_loop_parts(r)], "processes": [lambda: output_cost(r)], "steps_only": [lambda: step_cost_table(r)]}
     for flag, tables in only.items():  # a table-selecting flag: those tables alone
         if getattr(args, flag):
