@@ -413,6 +413,23 @@ def in_run_iteration_costs(repeats: int) -> None:
               f"{b * 1e6:8.3f}us {a / b:6.2f}")
 
 
+def stable_cases(base, members: int) -> list:
+    """``members`` stable threshold runs of ``base``: amplitudes 0.25 … 1.5 m of its mode."""
+    return [base.with_values(initial={"amplitude": float(a)}) for a in np.linspace(0.25, 1.5, members)]
+
+
+def throughputs(variants: dict, repeats: int) -> dict[str, float]:
+    """Run-seconds per core-second of each variant (a callable returning run summaries with
+    ``t_final``), the variants interleaved ``repeats`` times, medians; CPU time of this process."""
+    rates = {name: [] for name in variants}
+    for _ in range(repeats):
+        for name, fn in variants.items():
+            c0 = time.process_time()
+            out = fn()
+            rates[name].append(sum(o["t_final"] for o in out) / (time.process_time() - c0))
+    return {name: statistics.median(v) for name, v in rates.items()}
+
+
 def batch_throughput(repeats: int, members: int = 32, damped: bool = True) -> None:
     """Run-seconds per core-second of ``members`` stable threshold runs (mode 9, 0.25 … 1.5 m;
     10 s at N = 64, 4 s at N = 128, and with ``damped`` 10 s at N = 64 with ζ = 0.5 %,
@@ -425,22 +442,16 @@ def batch_throughput(repeats: int, members: int = 32, damped: bool = True) -> No
     rows = [(64, 0.005, 10.0, []), (128, 0.0025, 4.0, [])] + ([(64, 0.005, 10.0, DAMPING)] if damped else [])
     for elements, dt, t_end, extra in rows:
         base = load_case(None, [f"mesh.elements={elements}", f"time.dt={dt}", f"time.t_end={t_end}", *extra])
-        cases = [base.with_values(initial={"amplitude": float(a)}) for a in np.linspace(0.25, 1.5, members)]
+        cases = stable_cases(base, members)
         variants = {"one at a time": lambda: [run_summary(c) for c in cases]}
         for B in (1, 4, 8, 16, 32):
             variants[f"B = {B}"] = (lambda B: lambda: run_batch(cases, widths=(B,), min_fill=1.0 / B))(B)
         run_batch(cases[:4], widths=(4,), min_fill=0.25)
         run_summary(cases[0])  # kernels loaded
-        rates = {name: [] for name in variants}
-        for _ in range(repeats):
-            for name, fn in variants.items():
-                c0 = time.process_time()
-                out = fn()
-                rates[name].append(sum(o["t_final"] for o in out) / (time.process_time() - c0))
-        one, b1 = statistics.median(rates["one at a time"]), statistics.median(rates["B = 1"])
+        rates = throughputs(variants, repeats)
+        one, b1 = rates["one at a time"], rates["B = 1"]
         print(f"N = {elements}, dt = {dt:g} s, {t_end:g} s runs{', damped' if extra else ''}: " + "; ".join(
-            f"{name} {statistics.median(v):.1f} ({statistics.median(v) / one:.2f}x, {statistics.median(v) / b1:.2f}x B=1)"
-            for name, v in rates.items()))
+            f"{name} {v:.1f} ({v / one:.2f}x, {v / b1:.2f}x B=1)" for name, v in rates.items()))
 
 
 def lane_assembly(repeats: int, members: int = 32) -> None:
@@ -475,22 +486,16 @@ def lane_assembly(repeats: int, members: int = 32) -> None:
           f"median of {repeats})")
     for scheme in ("newmark", "discrete-gradient"):
         base = load_case(None, ["mesh.elements=64", "time.dt=0.005", "time.t_end=10", f"time.scheme={scheme}"])
-        cases = [base.with_values(initial={"amplitude": float(a)}) for a in np.linspace(0.25, 1.5, members)]
+        cases = stable_cases(base, members)
         variants = {"one at a time": lambda: [run_summary(c) for c in cases],
                     "lanes one by one": lambda: lanes(cases, True)}
         if scheme == "newmark":
             variants["lanes batched"] = lambda: lanes(cases, False)
         for fn in variants.values():
             fn()  # kernels loaded
-        rates = {name: [] for name in variants}
-        for _ in range(repeats):
-            for name, fn in variants.items():
-                c0 = time.process_time()
-                out = fn()
-                rates[name].append(sum(o["t_final"] for o in out) / (time.process_time() - c0))
-        one = statistics.median(rates["one at a time"])
-        print(f"  {scheme}: " + "; ".join(f"{name} {statistics.median(v):.1f} ({statistics.median(v) / one:.2f}x)"
-                                         for name, v in rates.items()))
+        rates = throughputs(variants, repeats)
+        one = rates["one at a time"]
+        print(f"  {scheme}: " + "; ".join(f"{name} {v:.1f} ({v / one:.2f}x)" for name, v in rates.items()))
 
 
 def modal_run(repeats: int) -> None:
